@@ -1,0 +1,91 @@
+"""The shower of emboli and the random choices of a run, drawn from seeded streams.
+
+A run's randomness comes from four independent streams, children of the member's
+``SeedSequence``: arrival times, sizes, bifurcation angles, and routing draws. So a
+change in one (say, a fixed list of measured emboli) leaves the others as they were.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .physics import bifurcation_weights
+
+STREAMS = ("arrival", "size", "angle", "route")
+
+
+def member_seed(seed: int, member: int) -> np.random.SeedSequence:
+    """Child ``member`` of ``SeedSequence(seed)``, built directly."""
+    return np.random.SeedSequence(seed, spawn_key=(member,))
+
+
+def streams(seed: int, member: int) -> dict[str, np.random.Generator]:
+    """The run's generators, one per name in :data:`STREAMS`."""
+    children = member_seed(seed, member).spawn(len(STREAMS))
+    return {name: np.random.Generator(np.random.PCG64(ss)) for name, ss in zip(STREAMS, children)}
+
+
+def first_step(t_start: float, dt: float) -> int:
+    """Index of the first step at time >= t_start (steps at 0, dt, 2 dt, ...)."""
+    k = math.ceil(t_start / dt)
+    return k - 1 if k > 0 and (k - 1) * dt >= t_start else k
+
+
+def arrival_steps(n: int, rate: float, dt: float, t_start: float, rng: np.random.Generator) -> np.ndarray:
+    """Step of entry of each of ``n`` emboli: Poisson(rate dt) per step from t_start, until n have entered."""
+    k0 = first_step(t_start, dt)
+    lam = rate * dt
+    counts = np.zeros(0, dtype=np.int64)
+    total = 0
+    while total < n:
+        more = rng.poisson(lam, size=int((n - total) / lam * 1.1) + 16)
+        counts = np.concatenate((counts, more))
+        total += int(more.sum())
+    steps = np.repeat(k0 + np.arange(counts.shape[0], dtype=np.int64), counts)
+    return steps[:n]
+
+
+def radii(scenario, rng: np.random.Generator) -> np.ndarray:
+    """Initial radius (mm) of each embolus from the scenario's size distribution."""
+    n = scenario.n_emboli
+    if scenario.distribution == "uniform":
+        return rng.uniform(scenario.r_min, scenario.r_max, n)
+    if scenario.distribution == "fixed":
+        return np.full(n, scenario.radius)
+    return scenario.median * np.exp(scenario.sigma * rng.standard_normal(n))
+
+
+def routing_weights(child_start: np.ndarray, buoyancy: float, rng: np.random.Generator) -> np.ndarray:
+    """Each vessel's routing weight as a child (MODEL.md section 4).
+
+    At each bifurcation, in vessel order, theta ~ U[0, pi) gives the first child
+    w_A = (1 + A_g cos theta) / 2 and the second 1 - w_A; k children other than two share 1/k.
+    """
+    counts = np.diff(child_start)
+    n = counts.shape[0]
+    w = np.ones(n)
+    parents = np.flatnonzero(counts)
+    first = child_start[parents]
+    k = counts[parents]
+    w[1:] = np.repeat(1.0 / k, k)
+    if buoyancy > 0.0:
+        bif = first[k == 2]
+        w_a, w_b = bifurcation_weights(rng.uniform(0.0, math.pi, bif.shape[0]), buoyancy)
+        w[bif] = w_a
+        w[bif + 1] = w_b
+    return w
+
+
+class Shower(NamedTuple):
+    arrival: np.ndarray  # step of entry
+    radius_mm: np.ndarray  # initial radius, mm
+
+
+def shower(scenario, rngs) -> Shower:
+    return Shower(
+        arrival_steps(scenario.n_emboli, scenario.rate, scenario.dt, scenario.t_start, rngs["arrival"]),
+        radii(scenario, rngs["size"]),
+    )

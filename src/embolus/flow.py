@@ -1,0 +1,154 @@
+"""The flow solution of MODEL.md section 2.
+
+Two implementations of the same arithmetic:
+
+* :func:`solve`, the plain O(N) recursion of the paper's figure 2 in NumPy: conductances
+  from the terminals up, then pressures and flows from the root down. The reference
+  implementation calls it after every change.
+* compiled O(depth) kernels for the engine. A blockage that appears or clears changes the
+  conductances only on its path to the root (:func:`path_conductance`, :func:`commit_path`),
+  and a pressure is found by walking down that path (:func:`upstream_pressure`).
+
+Both add children in index order and use the same expressions, so they agree to the bit.
+Pressures are in Pa, conductances in m^3 / (Pa s).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .numba_config import jit
+
+
+@jit
+def vessel_conductance(resistance, children_sum, terminal, blocked):
+    """G_v: 0 if blocked; 1/R if terminal; 1/(R + 1/S) for S > 0 else 0."""
+    if blocked:
+        return 0.0
+    if terminal:
+        return 1.0 / resistance
+    if children_sum > 0.0:
+        return 1.0 / (resistance + 1.0 / children_sum)
+    return 0.0
+
+
+@jit
+def node_below(p_up, p_cap, conductance, resistance, blocked):
+    """Pressure (Pa) at the node below a vessel whose upstream node stands at ``p_up``."""
+    if blocked:
+        return p_cap
+    return p_up - (p_up - p_cap) * conductance * resistance
+
+
+class FlowSolution(NamedTuple):
+    conductance: np.ndarray  # G_v, m^3/(Pa s)
+    p_up: np.ndarray  # pressure at the upstream node of each vessel, Pa
+    flow: np.ndarray  # Q_v, m^3/s
+
+
+def levels_of(tree) -> list[np.ndarray]:
+    """Vessel indices at each depth, root first."""
+    depth = tree.depth()
+    order = np.argsort(depth, kind="stable")
+    bounds = np.searchsorted(depth[order], np.arange(tree.max_depth + 2))
+    return [order[bounds[d]:bounds[d + 1]] for d in range(tree.max_depth + 1)]
+
+
+def solve(tree, blocked: np.ndarray, p_in: float, p_cap: float, levels=None) -> FlowSolution:
+    """Full O(N) solve for the blocked set ``blocked`` (bool per vessel): the paper's recursion.
+
+    Conductances from the deepest level up, then pressures from the root down.
+    ``levels`` is :func:`levels_of` of the tree (computed when not given).
+    """
+    levels = levels_of(tree) if levels is None else levels
+    terminal = tree.is_terminal()
+    R = tree.resistance
+    G = np.zeros(tree.n_vessels)
+    S = np.zeros(tree.n_vessels)
+    for idx in reversed(levels):
+        with np.errstate(divide="ignore"):
+            inner = np.where(S[idx] > 0.0, 1.0 / (R[idx] + 1.0 / S[idx]), 0.0)
+        G[idx] = np.where(blocked[idx], 0.0, np.where(terminal[idx], 1.0 / R[idx], inner))
+        if idx[0] != 0:
+            np.add.at(S, tree.parent[idx], G[idx])
+    p_up = np.empty(tree.n_vessels)
+    p_down = np.empty(tree.n_vessels)
+    p_up[0] = p_in
+    for d, idx in enumerate(levels):
+        if d > 0:
+            p_up[idx] = p_down[tree.parent[idx]]
+        p_down[idx] = np.where(blocked[idx], p_cap, p_up[idx] - (p_up[idx] - p_cap) * G[idx] * R[idx])
+    return FlowSolution(G, p_up, (p_up - p_cap) * G)
+
+
+@jit
+def open_conductances(child_start, resistance, hold, out):
+    """Fill ``out`` with G of every vessel for the blocked set ``hold > 0``, bottom up."""
+    n = resistance.shape[0]
+    for v in range(n - 1, -1, -1):
+        s = 0.0
+        for c in range(child_start[v], child_start[v + 1]):
+            s += out[c]
+        out[v] = vessel_conductance(resistance[v], s, child_start[v] == child_start[v + 1], hold[v] > 0)
+
+
+@jit
+def root_path(v, parent, path):
+    """Write v, parent(v), ..., root into ``path``; return its length."""
+    n = 0
+    while v >= 0:
+        path[n] = v
+        n += 1
+        v = parent[v]
+    return n
+
+
+@jit
+def path_conductance(path, n, extra_block, G, child_start, resistance, hold, out):
+    """Conductances along ``path[:n]`` (from a vessel up to the root) into ``out``.
+
+    The state is ``G``/``hold``, with ``path[0]`` counted as blocked when ``extra_block``.
+    Only the path changes when path[0]'s blockage does, so this is O(depth x children).
+    """
+    for j in range(n):
+        a = path[j]
+        s = 0.0
+        lo, hi = child_start[a], child_start[a + 1]
+        for c in range(lo, hi):
+            if j > 0 and c == path[j - 1]:
+                s += out[j - 1]
+            else:
+                s += G[c]
+        out[j] = vessel_conductance(resistance[a], s, lo == hi, hold[a] > 0 or (j == 0 and extra_block))
+
+
+@jit
+def commit_path(path, n, path_g, G, child_start, hold, no_flow_below, terminals_below):
+    """Store new conductances along the path and update the no-flow terminal counts."""
+    for j in range(n):
+        a = path[j]
+        if hold[a] > 0:
+            nf = terminals_below[a]
+        else:
+            nf = 0
+            for c in range(child_start[a], child_start[a + 1]):
+                nf += no_flow_below[c]
+        if G[a] == path_g[j] and no_flow_below[a] == nf:
+            return
+        G[a] = path_g[j]
+        no_flow_below[a] = nf
+
+
+@jit
+def upstream_pressure(path, n, path_g, p_in, p_cap, resistance, hold):
+    """Pressure (Pa) at the node upstream of ``path[0]``, walking down from the root.
+
+    ``path_g`` holds the conductances along the path (current or hypothetical).
+    """
+    p = p_in
+    for j in range(n - 1, 0, -1):
+        a = path[j]
+        p = node_below(p, p_cap, path_g[j], resistance[a], hold[a] > 0)
+    return p

@@ -1,0 +1,173 @@
+"""The parameters of a run: :class:`Scenario`, frozen and validated when it is built."""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass, field
+
+from .validation import check_choice, check_int, check_real
+
+DISTRIBUTIONS = ("uniform", "fixed", "lognormal")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Every parameter of MODEL.md, with the paper's defaults, in the paper's units.
+
+    Tree (the paper's symmetric tree):
+        levels: number of levels L (18: 131072 terminal arterioles).
+        root_radius: radius of the root vessel, mm.
+        gamma: bifurcation exponent (Murray's law: 3).
+        length_ratio: vessel length over radius, lambda.
+        viscosity: blood viscosity, Pa s.
+    Blood:
+        pressure: inlet pressure P at the root, mmHg.
+        capillary_pressure: pressure of the capillary bed P_cap, mmHg.
+        stiction: coefficient of stiction K, Pa (N/m^2).
+    Emboli:
+        deformable: True for gas bubbles that deform to sausages; False for rigid spheres.
+        buoyancy: A_g in [0, 1]; 0 is neutrally buoyant, 1 highly buoyant.
+        m0: dissolution constant of air, min/mm^2.
+        solubility: factor s on the dissolution rate: m = m0 / s.
+        n_emboli: number of emboli that enter.
+        distribution: "uniform" (radius on [r_min, r_max]), "fixed" (every embolus of
+            ``radius``) or "lognormal" (median ``median``, shape ``sigma``).
+        r_min, r_max, radius, median: radii, mm.
+        sigma: standard deviation of log(radius).
+        rate: mean arrival rate, emboli per s (Poisson).
+        t_start: time of the first possible arrival, s.
+    Run:
+        dt: time step, s.
+        t_max: stop here, s (None: run until every embolus has left or dissolved).
+        thresholds: no-flow durations reported, min.
+    """
+
+    levels: int = 18
+    root_radius: float = 0.5
+    gamma: float = 3.0
+    length_ratio: float = 10.0
+    viscosity: float = 3.5e-3
+    pressure: float = 100.0
+    capillary_pressure: float = 0.0
+    stiction: float = 10.0
+    deformable: bool = True
+    buoyancy: float = 1.0
+    m0: float = 97.5
+    solubility: float = 1.0
+    n_emboli: int = 1500
+    distribution: str = "uniform"
+    r_min: float = 0.0
+    r_max: float = 0.3
+    radius: float | None = None
+    median: float | None = None
+    sigma: float | None = None
+    rate: float = 1.0
+    t_start: float = 10.0
+    dt: float = 1.0
+    t_max: float | None = None
+    thresholds: tuple = field(default=(10.0, 60.0, 120.0))
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        set_(self, "levels", check_int("levels", self.levels, 1, 30))
+        for name, strict in (("root_radius", True), ("gamma", True), ("length_ratio", True), ("viscosity", True)):
+            set_(self, name, check_real(name, getattr(self, name), 0.0, strict_low=strict))
+        set_(self, "pressure", check_real("pressure", self.pressure))
+        set_(self, "capillary_pressure", check_real("capillary_pressure", self.capillary_pressure))
+        if not self.pressure > self.capillary_pressure:
+            raise ValueError(
+                f"pressure = {self.pressure:g}: must be above capillary_pressure = {self.capillary_pressure:g} mmHg"
+            )
+        set_(self, "stiction", check_real("stiction", self.stiction, 0.0))
+        if not isinstance(self.deformable, bool):
+            raise TypeError(f"deformable = {self.deformable!r}: must be true or false")
+        set_(self, "buoyancy", check_real("buoyancy", self.buoyancy, 0.0, 1.0))
+        set_(self, "m0", check_real("m0", self.m0, 0.0, strict_low=True))
+        set_(self, "solubility", check_real("solubility", self.solubility, 0.0, strict_low=True))
+        set_(self, "n_emboli", check_int("n_emboli", self.n_emboli, 1))
+        check_choice("distribution", self.distribution, DISTRIBUTIONS)
+        set_(self, "r_min", check_real("r_min", self.r_min, 0.0))
+        set_(self, "r_max", check_real("r_max", self.r_max, 0.0, strict_low=True))
+        if self.distribution == "uniform" and self.r_min > self.r_max:
+            raise ValueError(f"r_min = {self.r_min:g}: must not exceed r_max = {self.r_max:g} mm")
+        needs = {"fixed": ("radius",), "lognormal": ("median", "sigma")}.get(self.distribution, ())
+        for name in ("radius", "median", "sigma"):
+            value = getattr(self, name)
+            if name in needs and value is None:
+                raise ValueError(f"{name} = None: distribution = {self.distribution!r} needs {name}")
+            if name not in needs and value is not None:
+                raise ValueError(
+                    f"{name} = {value!r}: only used with distribution = "
+                    f"{'fixed' if name == 'radius' else 'lognormal'!r}, not {self.distribution!r}"
+                )
+            if value is not None:
+                set_(self, name, check_real(name, value, 0.0, strict_low=name != "sigma"))
+        set_(self, "rate", check_real("rate", self.rate, 0.0, strict_low=True))
+        set_(self, "t_start", check_real("t_start", self.t_start, 0.0))
+        set_(self, "dt", check_real("dt", self.dt, 0.0, strict_low=True))
+        if self.t_max is not None:
+            set_(self, "t_max", check_real("t_max", self.t_max, 0.0, strict_low=True))
+        thresholds = self.thresholds
+        if isinstance(thresholds, (int, float)):
+            thresholds = (thresholds,)
+        try:
+            thresholds = tuple(thresholds)
+        except TypeError:
+            raise TypeError(f"thresholds = {self.thresholds!r}: must be a list of durations in min") from None
+        if not thresholds:
+            raise ValueError("thresholds = (): must name at least one duration in min")
+        set_(self, "thresholds", tuple(check_real("thresholds", x, 0.0, strict_low=True) for x in thresholds))
+
+    # derived quantities
+    @property
+    def m(self) -> float:
+        """Dissolution constant of the gas, min/mm^2."""
+        return self.m0 / self.solubility
+
+    @property
+    def n_vessels(self) -> int:
+        return 2**self.levels - 1
+
+    def replace(self, **changes) -> "Scenario":
+        """A copy with ``changes``; ``r_mean=x`` means radii uniform on [0, 2x]."""
+        return dataclasses.replace(self, **_expand(changes))
+
+    def to_dict(self) -> dict:
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, values: dict, base: "Scenario | None" = None) -> "Scenario":
+        """Build from a mapping of parameter names (as in a config file); rejects unknown names."""
+        for key in values:
+            check_name(key)
+        return (base or cls()).replace(**values)
+
+
+ALIASES = ("r_mean",)
+
+
+def parameter_names() -> list[str]:
+    return [f.name for f in dataclasses.fields(Scenario)] + list(ALIASES)
+
+
+def check_name(name: str) -> str:
+    """Raise ValueError for an unknown parameter name, suggesting the nearest valid one."""
+    names = parameter_names()
+    if name not in names:
+        near = difflib.get_close_matches(name, names, n=1, cutoff=0.0)
+        raise ValueError(f"unknown parameter {name!r}: did you mean {near[0]!r}? (valid: {', '.join(names)})")
+    return name
+
+
+def _expand(changes: dict) -> dict:
+    changes = dict(changes)
+    if "r_mean" in changes:
+        r_mean = check_real("r_mean", changes.pop("r_mean"), 0.0, strict_low=True)
+        changes.update(distribution="uniform", r_min=0.0, r_max=2.0 * r_mean, radius=None, median=None, sigma=None)
+    return changes
+
+
+def is_finite_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)

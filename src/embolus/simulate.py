@@ -1,0 +1,83 @@
+"""The public API: :func:`simulate` one run of a :class:`~embolus.scenario.Scenario`."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from . import engine
+from ._version import __version__
+from .emboli import routing_weights, shower, streams
+from .physics import lifetime
+from .results import RunResult
+from .scenario import Scenario
+from .tree import Tree, symmetric_tree
+from .units import MM, m_to_si, mmhg_to_pa
+from .validation import check_int
+
+
+@functools.lru_cache(maxsize=2)
+def _cached_tree(levels, root_radius, gamma, length_ratio, viscosity) -> Tree:
+    return symmetric_tree(levels, root_radius, gamma, length_ratio, viscosity)
+
+
+def tree_for(scenario: Scenario) -> Tree:
+    """The paper's symmetric tree for the scenario (cached)."""
+    return _cached_tree(scenario.levels, scenario.root_radius, scenario.gamma, scenario.length_ratio, scenario.viscosity)
+
+
+def new_seed() -> int:
+    """A fresh seed from the operating system's entropy (recorded in every result)."""
+    return int(np.random.SeedSequence().entropy)
+
+
+def check_seed(seed) -> int:
+    return check_int("seed", seed, 0)
+
+
+class Prepared:
+    """Everything random about one run, drawn before the first step, in SI units."""
+
+    def __init__(self, scenario: Scenario, tree: Tree, seed: int, member: int):
+        rngs = streams(seed, member)
+        emb = shower(scenario, rngs)
+        self.arrival = emb.arrival
+        self.a0 = emb.radius_mm * MM
+        self.life = lifetime(self.a0, m_to_si(scenario.m))
+        self.weight = routing_weights(tree.child_start, scenario.buoyancy, rngs["angle"])
+        self.route_rng = rngs["route"]
+        self.max_steps = max_steps(scenario, self.arrival, self.life)
+
+
+def max_steps(scenario: Scenario, arrival: np.ndarray, life: np.ndarray) -> int:
+    """Recorded steps enough for every embolus to dissolve, or up to t_max."""
+    bound = int(arrival[-1]) + int(math.ceil(float(life.max()) / scenario.dt)) + 2
+    if scenario.t_max is not None:
+        bound = min(bound, int(math.floor(scenario.t_max / scenario.dt + 1e-9)) + 1)
+    return bound
+
+
+def simulate(scenario: Scenario | None = None, *, seed: int | None = None, member: int = 0, tree: Tree | None = None, progress=None) -> RunResult:
+    """Run the model once.
+
+    ``seed`` (None: fresh entropy, recorded in the result) and ``member`` select the
+    random streams: the run is member ``member`` of an ensemble seeded by ``seed``.
+    ``tree`` replaces the scenario's symmetric tree. ``progress(step)`` is called now
+    and then during long runs.
+    """
+    scenario = Scenario() if scenario is None else scenario
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario = {scenario!r}: must be an embolus.Scenario")
+    seed = new_seed() if seed is None else check_seed(seed)
+    member = check_int("member", member, 0)
+    tree = tree_for(scenario) if tree is None else tree
+    prep = Prepared(scenario, tree, seed, member)
+    out = engine.run(
+        tree, prep.arrival, prep.a0, prep.life, prep.weight, prep.route_rng,
+        p_in=mmhg_to_pa(scenario.pressure), p_cap=mmhg_to_pa(scenario.capillary_pressure),
+        stiction=scenario.stiction, deformable=scenario.deformable, dt=scenario.dt,
+        max_steps=prep.max_steps, progress=progress,
+    )
+    return RunResult.from_engine(out, scenario, seed, member, prep.arrival, __version__)

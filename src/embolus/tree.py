@@ -1,0 +1,236 @@
+"""The vessel tree: geometry and Poiseuille resistances, held as flat arrays.
+
+Vessels are numbered in breadth-first order, so that the children of vessel ``v`` are
+the contiguous range ``child_start[v]:child_start[v + 1]`` and every child has a larger
+index than its parent. Vessel 0 is the root. Terminals (vessels with no children) are
+listed in depth-first order in :attr:`Tree.terminals`: that is the "tree order" of every
+per-terminal output, in which the terminals of any subtree are contiguous.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .numba_config import jit
+from .units import MM
+from .validation import check_int, check_real
+
+#: Viscosity of blood (Pa s), MODEL.md section 1.
+BLOOD_VISCOSITY = 3.5e-3
+
+#: Bytes of memory a simulation needs per vessel, counting the tree, the engine's
+#: state and the per-terminal outputs, with room for temporaries (measured on a
+#: 25-level tree, see BENCHMARKS.md).
+BYTES_PER_VESSEL = 96
+
+
+def available_memory() -> int:
+    """Bytes of memory available to this process now."""
+    import psutil
+
+    return int(psutil.virtual_memory().available)
+
+
+def check_memory(n_vessels: int, what: str = "the tree") -> None:
+    """Raise ValueError when a tree of ``n_vessels`` cannot fit in memory."""
+    need = n_vessels * BYTES_PER_VESSEL
+    have = available_memory()
+    if n_vessels >= 2**31 - 1 or need > have:
+        raise ValueError(
+            f"{what} has {n_vessels} vessels and needs about {need / 2**30:.1f} GiB, "
+            f"but {have / 2**30:.1f} GiB of memory is available"
+        )
+
+
+def poiseuille_resistance(radius, length, viscosity=BLOOD_VISCOSITY):
+    """R = 8 mu l / (pi r^4) in Pa s / m^3 (radius, length in m; viscosity in Pa s)."""
+    return 8.0 * viscosity * length / (math.pi * radius**4)
+
+
+@dataclass(frozen=True, eq=False)
+class Tree:
+    """A rooted vessel tree in breadth-first order (see the module docs).
+
+    parent:      int32, parent of each vessel, -1 for the root.
+    child_start: int32, length n + 1: the children of v are child_start[v]:child_start[v + 1].
+    radius:      float64, m.
+    length:      float64, m.
+    viscosity:   Pa s.
+    """
+
+    parent: np.ndarray
+    child_start: np.ndarray
+    radius: np.ndarray
+    length: np.ndarray
+    viscosity: float = BLOOD_VISCOSITY
+    resistance: np.ndarray = field(init=False, repr=False)
+    n_terminals_below: np.ndarray = field(init=False, repr=False)
+    terminals: np.ndarray = field(init=False, repr=False)
+    max_depth: int = field(init=False)
+
+    def __post_init__(self):
+        n = self.parent.shape[0]
+        for name in ("child_start", "radius", "length"):
+            expected = n + 1 if name == "child_start" else n
+            if getattr(self, name).shape != (expected,):
+                raise ValueError(f"tree array {name} has shape {getattr(self, name).shape}, expected ({expected},)")
+        set_ = object.__setattr__
+        set_(self, "resistance", poiseuille_resistance(self.radius, self.length, self.viscosity))
+        below, terminals, depth = _structure(self.child_start)
+        set_(self, "n_terminals_below", below)
+        set_(self, "terminals", terminals)
+        set_(self, "max_depth", int(depth))
+
+    @property
+    def n_vessels(self) -> int:
+        return int(self.parent.shape[0])
+
+    @property
+    def n_terminals(self) -> int:
+        return int(self.terminals.shape[0])
+
+    def children(self, v: int) -> np.ndarray:
+        return np.arange(self.child_start[v], self.child_start[v + 1])
+
+    def is_terminal(self) -> np.ndarray:
+        return self.child_start[1:] == self.child_start[:-1]
+
+    def depth(self) -> np.ndarray:
+        """Depth of every vessel (root 0)."""
+        return _depths(self.parent)
+
+    @classmethod
+    def from_parents(cls, parent, radius, length, viscosity=BLOOD_VISCOSITY) -> "Tree":
+        """Build a tree from any parent array (-1 marks the root); reorders into breadth-first order.
+
+        Returns the tree; ``tree.order`` is not kept: use :func:`breadth_first_order` to map ids.
+        """
+        parent = np.asarray(parent, dtype=np.int64)
+        order = breadth_first_order(parent)
+        new_index = np.empty_like(order)
+        new_index[order] = np.arange(order.shape[0])
+        new_parent = np.where(parent[order] >= 0, new_index[np.maximum(parent[order], 0)], -1)
+        counts = np.bincount(new_parent[1:], minlength=order.shape[0])
+        child_start = np.empty(order.shape[0] + 1, dtype=np.int32)
+        child_start[0] = 1
+        np.cumsum(counts, out=child_start[1:])
+        child_start[1:] += 1
+        return cls(
+            new_parent.astype(np.int32),
+            child_start,
+            np.asarray(radius, dtype=np.float64)[order],
+            np.asarray(length, dtype=np.float64)[order],
+            viscosity,
+        )
+
+
+def breadth_first_order(parent: np.ndarray) -> np.ndarray:
+    """Vessel ids in breadth-first order, children in order of id; raises ValueError unless one rooted tree."""
+    parent = np.asarray(parent, dtype=np.int64)
+    n = parent.shape[0]
+    roots = np.flatnonzero(parent < 0)
+    if roots.shape[0] != 1:
+        raise ValueError(f"a tree needs exactly one root, found {roots.shape[0]}")
+    if np.any(parent >= n):
+        raise ValueError("a parent index is out of range")
+    kids = np.argsort(np.where(parent < 0, -1, parent), kind="stable")[1:]
+    starts = np.searchsorted(parent[kids], np.arange(n + 1))
+    order = np.empty(n, dtype=np.int64)
+    order[0] = roots[0]
+    head, tail = 0, 1
+    while head < tail:
+        level = order[head:tail]
+        nxt = np.concatenate([kids[starts[v]:starts[v + 1]] for v in level]) if tail - head < 64 else _gather(level, kids, starts)
+        head, tail = tail, tail + nxt.shape[0]
+        if tail > n:
+            raise ValueError("the parents contain a cycle")
+        order[head:tail] = nxt
+    if tail != n:
+        raise ValueError("the parents contain a cycle, or vessels not connected to the root")
+    return order
+
+
+def _gather(level, kids, starts):
+    lo, hi = starts[level], starts[level + 1]
+    counts = hi - lo
+    idx = np.repeat(lo - np.concatenate(([0], np.cumsum(counts)[:-1])), counts) + np.arange(counts.sum())
+    return kids[idx]
+
+
+@jit
+def _depths(parent):
+    d = np.zeros(parent.shape[0], dtype=np.int32)
+    for v in range(1, parent.shape[0]):
+        d[v] = d[parent[v]] + 1
+    return d
+
+
+@jit
+def _structure(child_start):
+    n = child_start.shape[0] - 1
+    below = np.zeros(n, dtype=np.int32)
+    for v in range(n - 1, -1, -1):
+        if child_start[v] == child_start[v + 1]:
+            below[v] = 1
+        else:
+            s = 0
+            for c in range(child_start[v], child_start[v + 1]):
+                s += below[c]
+            below[v] = s
+    terminals = np.empty(below[0], dtype=np.int32)
+    # depth-first preorder, children in index order
+    stack = np.empty(n, dtype=np.int32)
+    depth = np.zeros(n, dtype=np.int32)
+    top = 0
+    stack[0] = 0
+    nt = 0
+    max_depth = 0
+    while top >= 0:
+        v = stack[top]
+        top -= 1
+        if depth[v] > max_depth:
+            max_depth = depth[v]
+        lo, hi = child_start[v], child_start[v + 1]
+        if lo == hi:
+            terminals[nt] = v
+            nt += 1
+        for c in range(hi - 1, lo - 1, -1):
+            depth[c] = depth[v] + 1
+            top += 1
+            stack[top] = c
+    return below, terminals, max_depth
+
+
+def symmetric_tree(
+    levels: int = 18,
+    root_radius_mm: float = 0.5,
+    gamma: float = 3.0,
+    length_ratio: float = 10.0,
+    viscosity: float = BLOOD_VISCOSITY,
+) -> Tree:
+    """The paper's symmetric bifurcating tree.
+
+    Level i (0 = root) holds 2^i vessels of radius r_i = r_0 2^(-i/gamma) and length
+    lambda r_i (``length_ratio``). ``root_radius_mm`` in mm, ``viscosity`` in Pa s.
+    """
+    levels = check_int("levels", levels, 1)
+    root_radius_mm = check_real("root_radius_mm", root_radius_mm, 0.0, strict_low=True)
+    gamma = check_real("gamma", gamma, 0.0, strict_low=True)
+    length_ratio = check_real("length_ratio", length_ratio, 0.0, strict_low=True)
+    viscosity = check_real("viscosity", viscosity, 0.0, strict_low=True)
+    if levels > 31:
+        raise ValueError(f"levels = {levels} makes 2^{levels} - 1 vessels; at most 30 levels fit any memory")
+    n = 2**levels - 1
+    check_memory(n, f"a {levels}-level tree")
+    level_radius = root_radius_mm * MM * 2.0 ** (-np.arange(levels) / gamma)
+    radius = np.repeat(level_radius, 2 ** np.arange(levels))
+    idx = np.arange(n, dtype=np.int32)
+    parent = (idx - 1) // 2
+    parent[0] = -1
+    child_start = np.empty(n + 1, dtype=np.int32)
+    child_start[:n] = np.minimum(2 * idx + 1, n)
+    child_start[n] = n
+    return Tree(parent, child_start, radius, length_ratio * radius, viscosity)
