@@ -67,15 +67,22 @@ def routing_weights(child_start: np.ndarray, buoyancy: float, rng: np.random.Gen
     counts = np.diff(child_start)
     n = counts.shape[0]
     w = np.ones(n)
-    parents = np.flatnonzero(counts)
-    first = child_start[parents]
-    k = counts[parents]
-    w[1:] = np.repeat(1.0 / k, k)
+    binary = bool(np.all((counts == 0) | (counts == 2)))
+    if binary:  # children of the j-th bifurcation are vessels 2j + 1 and 2j + 2
+        w[1:] = 0.5
+    else:
+        k = counts[counts > 0]
+        w[1:] = np.repeat(1.0 / k, k)
     if buoyancy > 0.0:
-        bif = first[k == 2]
-        w_a, w_b = bifurcation_weights(rng.uniform(0.0, math.pi, bif.shape[0]), buoyancy)
-        w[bif] = w_a
-        w[bif + 1] = w_b
+        if binary:
+            w_a, w_b = bifurcation_weights(rng.uniform(0.0, math.pi, (n - 1) // 2), buoyancy)
+            w[1::2] = w_a
+            w[2::2] = w_b
+        else:
+            bif = child_start[:-1][counts == 2]
+            w_a, w_b = bifurcation_weights(rng.uniform(0.0, math.pi, bif.shape[0]), buoyancy)
+            w[bif] = w_a
+            w[bif + 1] = w_b
     return w
 
 

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from .validation import InvalidValue
+
 SERIES = ("blocked_fraction", "held", "in_tree")
 
 
@@ -28,14 +30,14 @@ def check_output_path(path, suffixes=(".csv", ".nc")) -> Path:
     """Raise ValueError unless ``path`` has an allowed suffix and its folder can be written."""
     p = Path(path)
     if p.suffix.lower() not in suffixes:
-        raise ValueError(f"output = {str(path)!r}: must end in {' or '.join(suffixes)}")
+        raise InvalidValue(f"output = {str(path)!r}: must end in {' or '.join(suffixes)}")
     folder = p.parent if str(p.parent) else Path(".")
     if not folder.is_dir():
-        raise ValueError(f"output = {str(path)!r}: folder {str(folder)!r} does not exist")
+        raise InvalidValue(f"output = {str(path)!r}: folder {str(folder)!r} does not exist")
     if not os.access(folder, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise ValueError(f"output = {str(path)!r}: cannot be written (permission denied)")
+        raise InvalidValue(f"output = {str(path)!r}: cannot be written (permission denied)")
     if p.is_dir():
-        raise ValueError(f"output = {str(path)!r}: is a folder, not a file")
+        raise InvalidValue(f"output = {str(path)!r}: is a folder, not a file")
     return p
 
 

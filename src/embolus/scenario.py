@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
 from dataclasses import dataclass, field
 
-from .validation import check_choice, check_int, check_real
+from .validation import InvalidType, InvalidValue, check_choice, check_int, check_real
 
 DISTRIBUTIONS = ("uniform", "fixed", "lognormal")
 
@@ -77,12 +76,12 @@ class Scenario:
         set_(self, "pressure", check_real("pressure", self.pressure))
         set_(self, "capillary_pressure", check_real("capillary_pressure", self.capillary_pressure))
         if not self.pressure > self.capillary_pressure:
-            raise ValueError(
+            raise InvalidValue(
                 f"pressure = {self.pressure:g}: must be above capillary_pressure = {self.capillary_pressure:g} mmHg"
             )
         set_(self, "stiction", check_real("stiction", self.stiction, 0.0))
         if not isinstance(self.deformable, bool):
-            raise TypeError(f"deformable = {self.deformable!r}: must be true or false")
+            raise InvalidType(f"deformable = {self.deformable!r}: must be true or false")
         set_(self, "buoyancy", check_real("buoyancy", self.buoyancy, 0.0, 1.0))
         set_(self, "m0", check_real("m0", self.m0, 0.0, strict_low=True))
         set_(self, "solubility", check_real("solubility", self.solubility, 0.0, strict_low=True))
@@ -91,14 +90,14 @@ class Scenario:
         set_(self, "r_min", check_real("r_min", self.r_min, 0.0))
         set_(self, "r_max", check_real("r_max", self.r_max, 0.0, strict_low=True))
         if self.distribution == "uniform" and self.r_min > self.r_max:
-            raise ValueError(f"r_min = {self.r_min:g}: must not exceed r_max = {self.r_max:g} mm")
+            raise InvalidValue(f"r_min = {self.r_min:g}: must not exceed r_max = {self.r_max:g} mm")
         needs = {"fixed": ("radius",), "lognormal": ("median", "sigma")}.get(self.distribution, ())
         for name in ("radius", "median", "sigma"):
             value = getattr(self, name)
             if name in needs and value is None:
-                raise ValueError(f"{name} = None: distribution = {self.distribution!r} needs {name}")
+                raise InvalidValue(f"{name} = None: distribution = {self.distribution!r} needs {name}")
             if name not in needs and value is not None:
-                raise ValueError(
+                raise InvalidValue(
                     f"{name} = {value!r}: only used with distribution = "
                     f"{'fixed' if name == 'radius' else 'lognormal'!r}, not {self.distribution!r}"
                 )
@@ -115,9 +114,9 @@ class Scenario:
         try:
             thresholds = tuple(thresholds)
         except TypeError:
-            raise TypeError(f"thresholds = {self.thresholds!r}: must be a list of durations in min") from None
+            raise InvalidType(f"thresholds = {self.thresholds!r}: must be a list of durations in min") from None
         if not thresholds:
-            raise ValueError("thresholds = (): must name at least one duration in min")
+            raise InvalidValue("thresholds = (): must name at least one duration in min")
         set_(self, "thresholds", tuple(check_real("thresholds", x, 0.0, strict_low=True) for x in thresholds))
 
     # derived quantities
@@ -157,7 +156,7 @@ def check_name(name: str) -> str:
     names = parameter_names()
     if name not in names:
         near = difflib.get_close_matches(name, names, n=1, cutoff=0.0)
-        raise ValueError(f"unknown parameter {name!r}: did you mean {near[0]!r}? (valid: {', '.join(names)})")
+        raise InvalidValue(f"unknown parameter {name!r}: did you mean {near[0]!r}? (valid: {', '.join(names)})")
     return name
 
 
@@ -167,7 +166,3 @@ def _expand(changes: dict) -> dict:
         r_mean = check_real("r_mean", changes.pop("r_mean"), 0.0, strict_low=True)
         changes.update(distribution="uniform", r_min=0.0, r_max=2.0 * r_mean, radius=None, median=None, sigma=None)
     return changes
-
-
-def is_finite_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)

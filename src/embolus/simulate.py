@@ -15,7 +15,7 @@ from .results import RunResult
 from .scenario import Scenario
 from .tree import Tree, symmetric_tree
 from .units import MM, m_to_si, mmhg_to_pa
-from .validation import check_int
+from .validation import InvalidType, check_int
 
 
 @functools.lru_cache(maxsize=2)
@@ -69,7 +69,7 @@ def simulate(scenario: Scenario | None = None, *, seed: int | None = None, membe
     """
     scenario = Scenario() if scenario is None else scenario
     if not isinstance(scenario, Scenario):
-        raise TypeError(f"scenario = {scenario!r}: must be an embolus.Scenario")
+        raise InvalidType(f"scenario = {scenario!r}: must be an embolus.Scenario")
     seed = new_seed() if seed is None else check_seed(seed)
     member = check_int("member", member, 0)
     tree = tree_for(scenario) if tree is None else tree

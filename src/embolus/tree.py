@@ -16,7 +16,7 @@ import numpy as np
 
 from .numba_config import jit
 from .units import MM
-from .validation import check_int, check_real
+from .validation import InvalidValue, check_int, check_real
 
 #: Viscosity of blood (Pa s), MODEL.md section 1.
 BLOOD_VISCOSITY = 3.5e-3
@@ -39,15 +39,20 @@ def check_memory(n_vessels: int, what: str = "the tree") -> None:
     need = n_vessels * BYTES_PER_VESSEL
     have = available_memory()
     if n_vessels >= 2**31 - 1 or need > have:
-        raise ValueError(
+        raise InvalidValue(
             f"{what} has {n_vessels} vessels and needs about {need / 2**30:.1f} GiB, "
             f"but {have / 2**30:.1f} GiB of memory is available"
         )
 
 
 def poiseuille_resistance(radius, length, viscosity=BLOOD_VISCOSITY):
-    """R = 8 mu l / (pi r^4) in Pa s / m^3 (radius, length in m; viscosity in Pa s)."""
-    return 8.0 * viscosity * length / (math.pi * radius**4)
+    """R = 8 mu l / (pi r^4) in Pa s / m^3 (radius, length in m; viscosity in Pa s); arrays work."""
+    r = np.square(np.asarray(radius, dtype=np.float64))
+    np.square(r, out=r)
+    np.multiply(r, math.pi, out=r)
+    np.divide(length, r, out=r)
+    np.multiply(r, 8.0 * viscosity, out=r)
+    return r if r.ndim else float(r)
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,7 +81,7 @@ class Tree:
         for name in ("child_start", "radius", "length"):
             expected = n + 1 if name == "child_start" else n
             if getattr(self, name).shape != (expected,):
-                raise ValueError(f"tree array {name} has shape {getattr(self, name).shape}, expected ({expected},)")
+                raise InvalidValue(f"tree array {name} has shape {getattr(self, name).shape}, expected ({expected},)")
         set_ = object.__setattr__
         set_(self, "resistance", poiseuille_resistance(self.radius, self.length, self.viscosity))
         below, terminals, depth = _structure(self.child_start)
@@ -133,9 +138,9 @@ def breadth_first_order(parent: np.ndarray) -> np.ndarray:
     n = parent.shape[0]
     roots = np.flatnonzero(parent < 0)
     if roots.shape[0] != 1:
-        raise ValueError(f"a tree needs exactly one root, found {roots.shape[0]}")
+        raise InvalidValue(f"a tree needs exactly one root, found {roots.shape[0]}")
     if np.any(parent >= n):
-        raise ValueError("a parent index is out of range")
+        raise InvalidValue("a parent index is out of range")
     kids = np.argsort(np.where(parent < 0, -1, parent), kind="stable")[1:]
     starts = np.searchsorted(parent[kids], np.arange(n + 1))
     order = np.empty(n, dtype=np.int64)
@@ -146,10 +151,10 @@ def breadth_first_order(parent: np.ndarray) -> np.ndarray:
         nxt = np.concatenate([kids[starts[v]:starts[v + 1]] for v in level]) if tail - head < 64 else _gather(level, kids, starts)
         head, tail = tail, tail + nxt.shape[0]
         if tail > n:
-            raise ValueError("the parents contain a cycle")
+            raise InvalidValue("the parents contain a cycle")
         order[head:tail] = nxt
     if tail != n:
-        raise ValueError("the parents contain a cycle, or vessels not connected to the root")
+        raise InvalidValue("the parents contain a cycle, or vessels not connected to the root")
     return order
 
 
@@ -170,6 +175,7 @@ def _depths(parent):
 
 @jit
 def _structure(child_start):
+    """Terminals below each vessel, the terminals in depth-first order, and the depth."""
     n = child_start.shape[0] - 1
     below = np.zeros(n, dtype=np.int32)
     for v in range(n - 1, -1, -1):
@@ -180,27 +186,22 @@ def _structure(child_start):
             for c in range(child_start[v], child_start[v + 1]):
                 s += below[c]
             below[v] = s
-    terminals = np.empty(below[0], dtype=np.int32)
-    # depth-first preorder, children in index order
-    stack = np.empty(n, dtype=np.int32)
+    # top down: the rank of a vessel's first terminal in depth-first order, and its depth
+    first = np.zeros(n, dtype=np.int32)
     depth = np.zeros(n, dtype=np.int32)
-    top = 0
-    stack[0] = 0
-    nt = 0
+    terminals = np.empty(below[0], dtype=np.int32)
     max_depth = 0
-    while top >= 0:
-        v = stack[top]
-        top -= 1
-        if depth[v] > max_depth:
-            max_depth = depth[v]
+    for v in range(n):
         lo, hi = child_start[v], child_start[v + 1]
         if lo == hi:
-            terminals[nt] = v
-            nt += 1
-        for c in range(hi - 1, lo - 1, -1):
+            terminals[first[v]] = v
+            if depth[v] > max_depth:
+                max_depth = depth[v]
+        rank = first[v]
+        for c in range(lo, hi):
+            first[c] = rank
             depth[c] = depth[v] + 1
-            top += 1
-            stack[top] = c
+            rank += below[c]
     return below, terminals, max_depth
 
 
@@ -222,7 +223,7 @@ def symmetric_tree(
     length_ratio = check_real("length_ratio", length_ratio, 0.0, strict_low=True)
     viscosity = check_real("viscosity", viscosity, 0.0, strict_low=True)
     if levels > 31:
-        raise ValueError(f"levels = {levels} makes 2^{levels} - 1 vessels; at most 30 levels fit any memory")
+        raise InvalidValue(f"levels = {levels} makes 2^{levels} - 1 vessels; at most 30 levels fit any memory")
     n = 2**levels - 1
     check_memory(n, f"a {levels}-level tree")
     level_radius = root_radius_mm * MM * 2.0 ** (-np.arange(levels) / gamma)

@@ -7,6 +7,14 @@ import math
 import numbers
 
 
+class InvalidValue(ValueError):
+    """A parameter with a value outside what is allowed."""
+
+
+class InvalidType(TypeError):
+    """A parameter of the wrong type."""
+
+
 def _describe(low, high, strict_low, strict_high) -> str:
     parts = []
     if low is not None:
@@ -19,13 +27,13 @@ def _describe(low, high, strict_low, strict_high) -> str:
 def check_real(name, value, low=None, high=None, *, strict_low=False, strict_high=False) -> float:
     """Return ``value`` as a float, or raise: it must be a finite real number within the bounds."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} = {value!r}: must be {_describe(low, high, strict_low, strict_high)}")
+        raise InvalidType(f"{name} = {value!r}: must be {_describe(low, high, strict_low, strict_high)}")
     x = float(value)
     bad = not math.isfinite(x)
     bad = bad or (low is not None and (x <= low if strict_low else x < low))
     bad = bad or (high is not None and (x >= high if strict_high else x > high))
     if bad:
-        raise ValueError(f"{name} = {value!r}: must be {_describe(low, high, strict_low, strict_high)}")
+        raise InvalidValue(f"{name} = {value!r}: must be {_describe(low, high, strict_low, strict_high)}")
     return x
 
 
@@ -35,17 +43,17 @@ def check_int(name, value, low=None, high=None) -> int:
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         else:
-            raise TypeError(f"{name} = {value!r}: must be a whole number")
+            raise InvalidType(f"{name} = {value!r}: must be a whole number")
     x = int(value)
     if (low is not None and x < low) or (high is not None and x > high):
         allowed = " and ".join(
             p for p in (f">= {low}" if low is not None else "", f"<= {high}" if high is not None else "") if p
         )
-        raise ValueError(f"{name} = {value!r}: must be a whole number {allowed}")
+        raise InvalidValue(f"{name} = {value!r}: must be a whole number {allowed}")
     return x
 
 
 def check_choice(name, value, choices) -> str:
     if value not in choices:
-        raise ValueError(f"{name} = {value!r}: must be one of {', '.join(map(repr, choices))}")
+        raise InvalidValue(f"{name} = {value!r}: must be one of {', '.join(map(repr, choices))}")
     return value

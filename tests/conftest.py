@@ -1,0 +1,36 @@
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, settings
+
+import embolus
+from embolus.tree import Tree
+
+# Deterministic property tests: the same examples on every run, no deadline.
+settings.register_profile(
+    "embolus", derandomize=True, deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.load_profile("embolus")
+
+
+def random_tree(seed: int, n: int, max_children: int = 3) -> Tree:
+    """A random rooted tree of n vessels (ids in any order), radii 0.02 to 0.3 mm."""
+    rng = np.random.default_rng(seed)
+    parent = np.full(n, -1)
+    for i in range(1, n):
+        while True:
+            p = int(rng.integers(0, i))
+            if np.count_nonzero(parent[1:i] == p) < max_children:
+                break
+        parent[i] = p
+    perm = rng.permutation(n)
+    inverse = np.argsort(perm)
+    shuffled = np.where(parent[perm] >= 0, inverse[np.maximum(parent[perm], 0)], -1)
+    radius = rng.uniform(0.02e-3, 0.3e-3, n)
+    length = radius * rng.uniform(5, 20, n)
+    return Tree.from_parents(shuffled, radius, length)
+
+
+@pytest.fixture
+def small():
+    """A quick scenario on a 7-level tree."""
+    return embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.12, solubility=5.0)

@@ -1,0 +1,166 @@
+import json
+import os
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from embolus.cli import main
+
+SMALL = ["--levels", "7", "--root-radius", "0.1", "--n-emboli", "40", "--r-max", "0.12", "--solubility", "5", "--seed", "3"]
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_json_summary_has_the_documented_keys(capsys):
+    code, out, err = run(capsys, "run", *SMALL, "--json", "--thresholds", "1,2.5")
+    assert code == 0
+    s = json.loads(out)
+    assert set(s) == {
+        "entered", "exited", "dissolved", "peak_blocked_fraction", "peak_time_s", "blocked_fraction_integral_s",
+        "over_threshold", "washout_s", "t_last_arrival_s", "t_clear_s", "censored", "steps", "seed", "member", "version",
+    }
+    assert set(s["over_threshold"]) == {"60", "150"}
+    assert s["entered"] == 40 == s["exited"] + s["dissolved"]
+    assert s["seed"] == 3
+
+
+def test_readable_summary(capsys):
+    code, out, _ = run(capsys, "run", *SMALL)
+    assert code == 0 and "peak blockage" in out and "washout" in out and "seed 3" in out
+
+
+def test_csv_output(tmp_path, capsys):
+    path = tmp_path / "run.csv"
+    assert run(capsys, "run", *SMALL, "--output", str(path))[0] == 0
+    lines = path.read_text().splitlines()
+    comments = [line for line in lines if line.startswith("#")]
+    assert any("seed: 3" in c for c in comments) and any("embolus_version" in c for c in comments)
+    header = lines[len(comments)]
+    assert header == "time_s,blocked_fraction,held,in_tree"
+    data = np.loadtxt(path, delimiter=",", comments="#", skiprows=len(comments) + 1)
+    assert data.shape[1] == 4 and np.all((data[:, 1] >= 0) & (data[:, 1] <= 1))
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".part")]
+
+
+def test_netcdf_output_has_terminals_and_provenance(tmp_path, capsys):
+    path = tmp_path / "run.nc"
+    assert run(capsys, "run", *SMALL, "--output", str(path), "--json")[0] == 0
+    with xr.open_dataset(path) as ds:
+        assert ds.sizes["terminal"] == 64
+        assert {"blocked_fraction", "held", "in_tree", "longest_no_flow", "total_no_flow"} <= set(ds.data_vars)
+        assert ds.attrs["seed"] == "3" and "embolus_version" in ds.attrs
+        assert json.loads(ds.attrs["scenario"])["levels"] == 7
+
+
+def test_config_file_sets_parameters(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("pressure = 50\nn_emboli = 30\nlevels = 7\nroot_radius = 0.1\nr_max = 0.1\n")
+    code, out, _ = run(capsys, "run", "--config", str(cfg), "--seed", "1", "--json", "--n-emboli", "20")
+    assert code == 0 and json.loads(out)["entered"] == 20  # flags win over the file
+
+
+def test_rerun_of_one_member_is_reproducible(capsys):
+    a = json.loads(run(capsys, "run", *SMALL, "--member", "4", "--json")[1])
+    b = json.loads(run(capsys, "run", *SMALL, "--member", "4", "--json")[1])
+    c = json.loads(run(capsys, "run", *SMALL, "--member", "5", "--json")[1])
+    assert a == b and a["member"] == 4 and c["member"] == 5
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--radius", "0"], ["radius", "0", "> 0"]),
+        (["--radius", "-1"], ["radius", "-1"]),
+        (["--r-min", "0.2", "--r-max", "0.1"], ["r_min", "0.2", "r_max"]),
+        (["--levels", "0"], ["levels", "0", ">= 1"]),
+        (["--levels", "29"], ["29-level tree", "GiB"]),
+        (["--levels", "x"], ["--levels", "'x'", "whole number"]),
+        (["--buoyancy", "1.5"], ["buoyancy", "1.5", "<= 1"]),
+        (["--buoyancy", "-0.1"], ["buoyancy"]),
+        (["--pressure", "nan"], ["--pressure", "nan", "finite"]),
+        (["--rate", "inf"], ["--rate", "inf", "finite"]),
+        (["--dt", "0"], ["dt", "0"]),
+        (["--thresholds", "10,x"], ["--thresholds", "10,x"]),
+        (["--pressure", "10", "--capillary-pressure", "20"], ["pressure", "capillary_pressure"]),
+        (["--radius", "0.1", "--lognormal", "0.1", "0.5"], ["--radius", "--lognormal"]),
+        (["--lognormal", "0.1", "-1"], ["sigma", "-1"]),
+        (["--n-emboli", "0"], ["n_emboli", "0"]),
+        (["--nonsense"], ["unrecognized", "--nonsense"]),
+    ],
+)
+def test_bad_input_gets_one_line_and_status_2(capsys, tmp_path, argv, words):
+    out_file = tmp_path / "x.csv"
+    code, out, err = run(capsys, "run", *argv, "--output", str(out_file))
+    assert code == 2
+    assert out == ""
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    for w in words:
+        assert w in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("presure = 50\n", ["presure", "'pressure'"]),
+        ("n_emboli = 'many'\n", ["n_emboli", "many"]),
+        ("pressure = \n", ["not valid TOML"]),
+        ("buoyancy = 2\n", ["buoyancy", "2"]),
+    ],
+)
+def test_bad_config_file(capsys, tmp_path, text, words):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(text)
+    code, out, err = run(capsys, "run", "--config", str(cfg))
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    for w in words:
+        assert w in err
+
+
+def test_missing_config_and_unwritable_output(capsys, tmp_path):
+    assert "no such file" in run(capsys, "run", "--config", str(tmp_path / "none.toml"))[2]
+    code, _, err = run(capsys, "run", *SMALL, "--output", str(tmp_path / "missing" / "x.nc"))
+    assert code == 2 and "does not exist" in err
+    code, _, err = run(capsys, "run", *SMALL, "--output", str(tmp_path / "x.txt"))
+    assert code == 2 and ".csv or .nc" in err
+    if os.geteuid() != 0:  # root can write anywhere
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        code, _, err = run(capsys, "run", *SMALL, "--output", str(ro / "x.nc"))
+        assert code == 2 and "cannot be written" in err
+
+
+def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
+    import embolus
+    from embolus import results
+
+    r = embolus.simulate(embolus.Scenario(levels=5, root_radius=0.1, n_emboli=5), seed=1)
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(results.np, "savetxt", boom)
+    with pytest.raises(KeyboardInterrupt):
+        r.to_csv(tmp_path / "a.csv")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_api_raises_value_and_type_errors():
+    import embolus
+
+    with pytest.raises(ValueError, match="buoyancy = 2"):
+        embolus.Scenario(buoyancy=2)
+    with pytest.raises(TypeError, match="levels"):
+        embolus.Scenario(levels="18")
+    with pytest.raises(ValueError, match="did you mean 'pressure'"):
+        embolus.Scenario.from_dict({"presure": 1})
+    with pytest.raises(TypeError, match="scenario"):
+        embolus.simulate({"levels": 3})
+    with pytest.raises(ValueError, match="seed"):
+        embolus.simulate(embolus.Scenario(levels=3), seed=-1)

@@ -1,0 +1,138 @@
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import embolus
+from embolus.emboli import streams
+from embolus.reference import simulate_reference
+from embolus.tree import symmetric_tree
+
+from .conftest import random_tree
+
+
+def assert_same(a, b):
+    assert a.summary == b.summary
+    for name in a.dataset.data_vars:
+        assert np.array_equal(a.dataset[name].values, b.dataset[name].values), name
+    assert np.array_equal(a.intervals, b.intervals)
+
+
+def check_invariants(result):
+    ds, s = result.dataset, result.summary
+    f = ds["blocked_fraction"].values
+    assert np.all((f >= 0) & (f <= 1))
+    assert s["entered"] == s["exited"] + s["dissolved"] + int(ds["in_tree"].values[-1])
+    assert np.all(ds["held"].values <= ds["in_tree"].values)
+    longest, total = result.longest_no_flow, result.total_no_flow
+    assert np.all(longest <= total)
+    # every terminal's no-flow time adds up to the integral of f
+    n_term = longest.shape[0]
+    assert total.sum() == pytest.approx(f.sum() * n_term * result.scenario.dt, rel=1e-12)
+    assert longest.max(initial=0) <= len(f) * result.scenario.dt
+    if not s["censored"]:
+        assert s["entered"] == result.scenario.n_emboli and ds["in_tree"].values[-1] == 0
+
+
+SCENARIOS = [
+    dict(levels=7, root_radius=0.1, n_emboli=80, r_max=0.12, solubility=4.0),
+    dict(levels=8, root_radius=0.1, n_emboli=60, r_max=0.15, deformable=False, solubility=4.0),
+    dict(levels=6, root_radius=0.05, n_emboli=50, r_max=0.1, buoyancy=0.0, rate=3.0, pressure=40.0),
+    dict(levels=9, root_radius=0.2, n_emboli=120, r_max=0.25, pressure=50.0, stiction=20.0, solubility=8.0),
+    dict(levels=7, root_radius=0.1, n_emboli=40, distribution="fixed", radius=0.05, capillary_pressure=10.0, dt=2.0),
+    dict(levels=7, root_radius=0.1, n_emboli=40, distribution="lognormal", median=0.04, sigma=0.8, t_max=300.0),
+]
+
+
+@pytest.mark.parametrize("params", SCENARIOS)
+def test_engine_equals_reference_on_small_trees(params):
+    scenario = embolus.Scenario(**params)
+    for seed in (1, 2):
+        fast = embolus.simulate(scenario, seed=seed, member=seed)
+        assert_same(fast, simulate_reference(scenario, seed=seed, member=seed))
+        check_invariants(fast)
+
+
+@given(
+    tree_seed=st.integers(0, 10**6),
+    n=st.integers(1, 40),
+    n_emboli=st.integers(1, 25),
+    r_max=st.floats(0.01, 0.4),
+    deformable=st.booleans(),
+    buoyancy=st.floats(0.0, 1.0),
+    pressure=st.floats(5.0, 150.0),
+    stiction=st.floats(0.0, 30.0),
+    rate=st.floats(0.1, 5.0),
+    solubility=st.floats(5.0, 50.0),
+    seed=st.integers(0, 2**32),
+)
+def test_engine_equals_reference_on_random_trees(tree_seed, n, n_emboli, r_max, deformable, buoyancy, pressure, stiction, rate, solubility, seed):
+    tree = random_tree(tree_seed, n)
+    scenario = embolus.Scenario(
+        n_emboli=n_emboli, r_max=r_max, deformable=deformable, buoyancy=buoyancy, pressure=pressure,
+        stiction=stiction, rate=rate, solubility=solubility, t_start=0.0,
+    )
+    fast = embolus.simulate(scenario, seed=seed, tree=tree)
+    assert_same(fast, simulate_reference(scenario, seed=seed, tree=tree))
+    check_invariants(fast)
+
+
+def test_same_seed_is_bit_identical_and_members_differ(small):
+    a = embolus.simulate(small, seed=7)
+    b = embolus.simulate(small, seed=7, member=0)
+    assert_same(a, b)
+    c = embolus.simulate(small, seed=7, member=1)
+    assert not np.array_equal(a.blocked_fraction, c.blocked_fraction) or a.summary != c.summary
+
+
+def test_member_streams_are_children_of_the_seed_sequence():
+    child = np.random.SeedSequence(42).spawn(4)[3]
+    expected = [np.random.Generator(np.random.PCG64(s)).random(3) for s in child.spawn(4)]
+    got = [g.random(3) for g in streams(42, 3).values()]
+    assert all(np.array_equal(x, y) for x, y in zip(expected, got))
+
+
+def test_default_run_is_member_zero(small):
+    r = embolus.simulate(small, seed=11)
+    assert r.summary["member"] == 0 and r.summary["seed"] == 11
+
+
+def test_t_max_censors_the_washout(small):
+    r = embolus.simulate(small.replace(t_max=40.0), seed=3)
+    s = r.summary
+    assert s["censored"] and s["washout_s"] is None and s["steps"] == 41
+    check_invariants(r)
+
+
+def test_rigid_spheres_fill_the_tree_and_bubbles_block_far_less():
+    base = embolus.Scenario(levels=12, root_radius=0.3, buoyancy=0.0, n_emboli=400, r_max=0.2)
+    rigid = embolus.simulate(base.replace(deformable=False), seed=5).summary
+    bubbles = embolus.simulate(base, seed=5).summary
+    assert rigid["peak_blocked_fraction"] == 1.0
+    assert bubbles["peak_blocked_fraction"] < 0.5 * rigid["peak_blocked_fraction"]
+    assert bubbles["blocked_fraction_integral_s"] < 0.2 * rigid["blocked_fraction_integral_s"]
+
+
+def test_higher_pressure_blocks_less():
+    base = embolus.Scenario(levels=12, root_radius=0.3, n_emboli=400, r_max=0.2)
+    low = np.mean([embolus.simulate(base.replace(pressure=50.0), seed=s).summary["blocked_fraction_integral_s"] for s in range(3)])
+    high = np.mean([embolus.simulate(base, seed=s).summary["blocked_fraction_integral_s"] for s in range(3)])
+    assert high < low
+
+
+def test_small_bubbles_pass_straight_through():
+    scenario = embolus.Scenario(levels=8, root_radius=0.1, distribution="fixed", radius=0.001, n_emboli=50)
+    r = embolus.simulate(scenario, seed=1)
+    assert r.summary["exited"] == 50 and r.summary["peak_blocked_fraction"] == 0.0
+    assert r.summary["washout_s"] == 0.0
+
+
+def test_a_single_rigid_sphere_blocks_the_root_until_it_has_shrunk():
+    tree = symmetric_tree(4, root_radius_mm=0.1)
+    scenario = embolus.Scenario(distribution="fixed", radius=0.2, n_emboli=1, deformable=False, t_start=0.0)
+    r = embolus.simulate(scenario, seed=0, tree=tree)
+    life = 4 * np.pi * 97.5 * 0.2**2 * 60
+    k = np.arange(len(r.blocked_fraction))
+    release = int(np.flatnonzero(0.2 * np.sqrt(np.maximum(1 - k / life, 0)) < 0.1)[0])
+    assert np.all(r.blocked_fraction[:release] == 1.0) and r.blocked_fraction[release] < 1.0
+    assert np.all(r.longest_no_flow >= release) and r.summary["dissolved"] + r.summary["exited"] == 1

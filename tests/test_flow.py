@@ -1,0 +1,109 @@
+import numpy as np
+import pytest
+
+from embolus.flow import commit_path, open_conductances, path_conductance, root_path, solve, upstream_pressure
+from embolus.tree import Tree, symmetric_tree
+
+from .conftest import random_tree
+
+P, PCAP = 13332.2, 0.0
+
+
+def test_open_tree_pressure_falls_linearly_with_level():
+    L = 8
+    tree = symmetric_tree(L)
+    sol = solve(tree, np.zeros(tree.n_vessels, bool), P, PCAP)
+    depth = tree.depth()
+    for i in range(L):
+        assert np.allclose(sol.p_up[depth == i], P * (1 - i / L), rtol=1e-12)
+    assert tree.n_terminals == 2 ** (L - 1)
+
+
+def test_paper_tree_ends_in_131072_arterioles_of_9_84_um():
+    tree = symmetric_tree(18)
+    assert tree.n_terminals == 131072
+    assert tree.radius[tree.terminals].max() * 1e6 == pytest.approx(9.84, abs=0.005)
+
+
+def test_blood_below_a_blockage_stands_at_capillary_pressure():
+    tree = symmetric_tree(6)
+    blocked = np.zeros(tree.n_vessels, bool)
+    blocked[1] = True
+    sol = solve(tree, blocked, P, 500.0)
+    below = np.flatnonzero(_descendants(tree, 1))
+    assert np.all(sol.p_up[below] == 500.0)
+    assert np.all(sol.flow[below] == 0.0) and sol.flow[1] == 0.0
+    # the open half carries all the flow
+    assert sol.flow[0] == pytest.approx(sol.flow[2])
+
+
+def test_dead_end_keeps_the_upstream_pressure():
+    tree = symmetric_tree(5)
+    blocked = np.zeros(tree.n_vessels, bool)
+    blocked[[3, 4]] = True  # both children of vessel 1
+    sol = solve(tree, blocked, P, PCAP)
+    assert sol.flow[1] == 0.0
+    assert sol.p_up[3] == sol.p_up[4] == sol.p_up[1]
+    assert sol.p_up[1] == pytest.approx(P * (1 - sol.conductance[0] * tree.resistance[0]))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_flow_conserved_and_pressure_falls_on_random_trees(seed):
+    tree = random_tree(seed, 60)
+    rng = np.random.default_rng(seed)
+    blocked = rng.random(tree.n_vessels) < 0.15
+    sol = solve(tree, blocked, P, PCAP)
+    for v in range(tree.n_vessels):
+        kids = tree.children(v)
+        if kids.shape[0] and not blocked[v]:
+            assert sol.flow[v] == pytest.approx(sol.flow[kids].sum(), rel=1e-12, abs=1e-30)
+        for c in kids:
+            assert sol.p_up[c] <= sol.p_up[v]
+    assert np.all(sol.flow >= 0) and np.all(sol.flow[blocked] == 0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_path_kernels_equal_the_full_solve_to_the_bit(seed):
+    tree = random_tree(seed, 80)
+    rng = np.random.default_rng(100 + seed)
+    hold = np.zeros(tree.n_vessels, np.int32)
+    G = np.empty(tree.n_vessels)
+    open_conductances(tree.child_start, tree.resistance, hold, G)
+    no_flow = np.zeros(tree.n_vessels, np.int32)
+    path = np.zeros(tree.max_depth + 1, np.int64)
+    path_g = np.zeros(tree.max_depth + 1)
+    for _ in range(60):
+        v = int(rng.integers(tree.n_vessels))
+        hold[v] = 0 if hold[v] else 1
+        n = root_path(v, tree.parent, path)
+        path_conductance(path, n, False, G, tree.child_start, tree.resistance, hold, path_g)
+        commit_path(path, n, path_g, G, tree.child_start, hold, no_flow, tree.n_terminals_below)
+        sol = solve(tree, hold > 0, P, PCAP)
+        assert np.array_equal(G, sol.conductance)
+        assert no_flow[0] == np.count_nonzero(~(sol.flow[tree.terminals] > 0))
+        w = int(rng.integers(tree.n_vessels))
+        n = root_path(w, tree.parent, path)
+        assert upstream_pressure(path, n, G[path[:n]], P, PCAP, tree.resistance, hold) == sol.p_up[w]
+        # a hypothetical blockage of w, without changing the state
+        path_conductance(path, n, True, G, tree.child_start, tree.resistance, hold, path_g)
+        trial = hold.copy()
+        trial[w] += 1
+        assert upstream_pressure(path, n, path_g, P, PCAP, tree.resistance, hold) == solve(tree, trial > 0, P, PCAP).p_up[w]
+
+
+def test_from_parents_reorders_breadth_first():
+    tree = Tree.from_parents([2, 2, -1, 0], [1e-4, 2e-4, 3e-4, 4e-4], [1e-3] * 4)
+    assert list(tree.parent) == [-1, 0, 0, 1]
+    assert list(tree.radius) == [3e-4, 1e-4, 2e-4, 4e-4]
+    assert list(tree.terminals) == [3, 2]
+    assert tree.max_depth == 2
+
+
+def _descendants(tree, v):
+    mark = np.zeros(tree.n_vessels, bool)
+    stack = list(tree.children(v))
+    while stack:
+        x = stack.pop()
+        mark[x] = True
+        stack.extend(tree.children(x))
+    return mark
