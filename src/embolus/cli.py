@@ -132,6 +132,20 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def add_output_options(p: argparse.ArgumentParser, what: str) -> None:
+    out = p.add_argument_group("output")
+    out.add_argument("--output", metavar=what, help="where to write the results")
+    out.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+
+
+def add_study_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("ensemble")
+    g.add_argument("--members", type=_number(int, "--members"), default=100, metavar="N", help="runs per ensemble (100)")
+    g.add_argument("--workers", type=_number(int, "--workers"), metavar="N", help="local worker processes (all cores)")
+    g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask cluster instead")
+    g.add_argument("--resume", action="store_true", help="finish an interrupted run of the same command")
+
+
 def build_parser() -> Parser:
     parser = Parser(prog="embolus", description="Gas bubbles and rigid emboli in the cerebral arterial tree.")
     parser.add_argument("--version", action="version", version=f"embolus {__version__}")
@@ -140,10 +154,28 @@ def build_parser() -> Parser:
     add_scenario_options(run)
     add_run_options(run)
     run.add_argument("--member", type=_number(int, "--member"), default=0, metavar="K", help="ensemble member to rerun alone (0)")
-    out = run.add_argument_group("output")
-    out.add_argument("--output", metavar="FILE.csv|FILE.nc", help="write the time series (CSV) or everything (NetCDF)")
-    out.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    add_output_options(run, "FILE.csv|FILE.nc")
     run.set_defaults(handler=cmd_run)
+
+    ens = sub.add_parser("ensemble", help="many runs of one scenario",
+                         description="An ensemble of runs: member k is seeded by child k of SeedSequence(seed).")
+    add_scenario_options(ens)
+    add_run_options(ens)
+    add_study_options(ens)
+    ens.add_argument("--keep-terminals", action="store_true", help="keep every member's per-terminal no-flow times")
+    add_output_options(ens, "FILE.nc")
+    ens.set_defaults(handler=cmd_ensemble)
+
+    sw = sub.add_parser("sweep", help="ensembles over a grid of one or two parameters",
+                        description="A sweep: every cell of the grid is an ensemble with the same seed.")
+    add_scenario_options(sw)
+    add_run_options(sw)
+    add_study_options(sw)
+    axes = sw.add_argument_group("axes")
+    axes.add_argument("--x", required=True, metavar="NAME=START:STOP:NUM", help="first axis, e.g. r_mean=0.025:0.25:10 or pressure=50,100")
+    axes.add_argument("--y", metavar="NAME=V1,V2,...", help="second axis, e.g. n_emboli=150:1500:10")
+    add_output_options(sw, "FILE.nc")
+    sw.set_defaults(handler=cmd_sweep)
     return parser
 
 
@@ -225,8 +257,128 @@ def cmd_run(args) -> int:
     return 0
 
 
+class StudyProgress:
+    """A progress bar over the members of a study (and its cells); silent off a terminal."""
+
+    def __init__(self, quiet: bool, desc: str):
+        self.quiet = quiet
+        self.desc = desc
+        self.bar = None
+
+    def __call__(self, done, total, cells_done=None, cells_total=None):
+        if self.bar is None:
+            self.bar = progress_bar(total, self.quiet, self.desc, "run")
+            if self.bar is None:
+                self.quiet = True
+        if self.bar is not None:
+            self.bar.update(done - self.bar.n)
+            if cells_total is not None:
+                self.bar.set_postfix_str(f"cells {cells_done}/{cells_total}", refresh=False)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def study_context(args):
+    """The seed, output check and Dask client of an ensemble or sweep."""
+    from .results import check_output_path
+
+    if args.output:
+        check_output_path(args.output, (".nc",))
+    client = None
+    if args.scheduler:
+        from .parallel import connect
+
+        client = connect(args.scheduler)
+    return client
+
+
+def resumed_seed(args):
+    """With --resume and no --seed, the seed of the interrupted run."""
+    import pathlib
+
+    if args.seed is not None or not (args.resume and args.output):
+        return args.seed
+    manifest = pathlib.Path(args.output + ".parts") / "manifest.json"
+    return int(json.loads(manifest.read_text())["seed"]) if manifest.exists() else None
+
+
+def format_table(table: dict, names) -> str:
+    lines = [f"{'':30s} {'mean':>12s} {'std. error':>12s} {'min':>12s} {'max':>12s}"]
+    for name in names:
+        cells = [table[stat][name] for stat in ("mean", "stderr", "min", "max")]
+        lines.append(f"{name:30s} " + " ".join("         n/a" if c is None else f"{c:12.6g}" for c in cells))
+    for key in table["mean"]["over_threshold"]:
+        cells = [table[stat]["over_threshold"][key] for stat in ("mean", "stderr", "min", "max")]
+        lines.append(f"{'no flow >= ' + f'{float(key) / 60:g} min':30s} " + " ".join(f"{c:12.6g}" for c in cells))
+    return "\n".join(lines)
+
+
+def cmd_ensemble(args) -> int:
+    from .ensemble import SCALARS, run_ensemble
+
+    scenario = scenario_from_args(args)
+    client = study_context(args)
+    bar = StudyProgress(args.quiet, "ensemble")
+    try:
+        result = run_ensemble(scenario, args.members, resumed_seed(args), workers=args.workers, client=client,
+                              keep_terminals=args.keep_terminals, output=args.output, resume=args.resume, progress=bar)
+    finally:
+        bar.close()
+        if client is not None:
+            client.close()
+    if args.json:
+        print(json.dumps(result.summary()))
+    else:
+        print(f"embolus {__version__}: ensemble of {result.members} members, seed {result.seed}")
+        print(describe(scenario))
+        print()
+        print(format_table(result.table, SCALARS))
+        if args.output:
+            print(f"wrote {args.output}")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from .sweep import run_sweep
+
+    if not args.output:
+        raise UsageError("--output FILE.nc is required for a sweep: finished cells are kept there as they finish")
+    scenario = scenario_from_args(args)
+    client = study_context(args)
+    bar = StudyProgress(args.quiet, "sweep")
+    try:
+        result = run_sweep(scenario, args.x, args.y, members=args.members, seed=resumed_seed(args), workers=args.workers,
+                           client=client, output=args.output, resume=args.resume, progress=bar)
+    finally:
+        bar.close()
+        if client is not None:
+            client.close()
+    tables = result.cell_tables()
+    if args.json:
+        print(json.dumps({"axes": [a.name for a in result.axes], "seed": result.seed, "members": args.members,
+                          "version": __version__, "cells": tables}))
+        return 0
+    names = [a.name for a in result.axes]
+    thresholds = list(tables[0]["mean"]["over_threshold"])
+    head = " ".join(f"{n:>12s}" for n in names)
+    cols = " ".join(f"{'>= ' + f'{float(k) / 60:g} min':>12s}" for k in thresholds)
+    print(f"embolus {__version__}: sweep of {len(tables)} cells x {args.members} members, seed {result.seed}")
+    print(f"{head} {'peak %':>10s} {cols} {'washout min':>12s}   (means; shares in %)")
+    for t in tables:
+        m = t["mean"]
+        washout = "n/a" if m["washout_s"] is None else f"{m['washout_s'] / 60:.1f}"
+        print(" ".join(f"{t[n]:>12g}" if not isinstance(t[n], str) else f"{t[n]:>12s}" for n in names)
+              + f" {100 * m['peak_blocked_fraction']:10.3f} "
+              + " ".join(f"{100 * m['over_threshold'][k]:12.4g}" for k in thresholds) + f" {washout:>12s}")
+    print(f"wrote {args.output}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = build_parser()
+    args = None
     try:
         args = parser.parse_args(argv)
         if args.command is None:
@@ -237,7 +389,11 @@ def main(argv=None) -> int:
         print(f"embolus: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("embolus: interrupted; no partial file was written", file=sys.stderr)
+        if args is not None and getattr(args, "resume", None) is not None and args.output:
+            print(f"embolus: interrupted; finished work is kept in {args.output}.parts: "
+                  "run the same command with --resume to finish", file=sys.stderr)
+        else:
+            print("embolus: interrupted; no partial file was written", file=sys.stderr)
         return 130
 
 

@@ -1,0 +1,76 @@
+"""Running many independent tasks: in-process, on a local pool of processes, or on a Dask cluster.
+
+Boring on purpose. One worker runs every task in this process, in order (a debugger and
+print statements work). More workers start a Dask ``LocalCluster`` of single-threaded
+processes; ``client=`` (or a scheduler address) uses an existing Dask cluster. Results are
+handed to ``on_result(index, value)`` as they finish, in any order; callers store them by
+index, so nothing depends on the number of workers or the order of completion.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+
+from .validation import InvalidValue
+
+
+def default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def connect(address: str, timeout: float = 5.0):
+    """A Dask client for the scheduler at ``address``; InvalidValue if it cannot be reached."""
+    from distributed import Client
+
+    try:
+        return Client(address, timeout=timeout)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise InvalidValue(f"scheduler = {address!r}: cannot reach a Dask scheduler there ({type(exc).__name__}: {exc})") from None
+
+
+@contextlib.contextmanager
+def local_client(workers: int):
+    """A Dask client on a fresh local cluster of ``workers`` single-threaded processes."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+    ) as cluster, Client(cluster) as client:
+        yield client
+
+
+def run_tasks(fn, tasks, on_result, *, workers: int | None = None, client=None) -> None:
+    """Call ``fn(*task)`` for every task, reporting each result with its index."""
+    tasks = list(tasks)
+    if not tasks:
+        return
+    if client is None:
+        workers = default_workers() if workers is None else workers
+        if workers < 1:
+            raise InvalidValue(f"workers = {workers}: must be a whole number >= 1")
+        if workers == 1:
+            for i, task in enumerate(tasks):
+                on_result(i, fn(*task))
+            return
+        with local_client(min(workers, len(tasks))) as local:
+            _run_on(local, fn, tasks, on_result)
+        return
+    _run_on(client, fn, tasks, on_result)
+
+
+def _run_on(client, fn, tasks, on_result) -> None:
+    from distributed import as_completed
+
+    futures = [client.submit(fn, *task, pure=False) for task in tasks]
+    index = {f.key: i for i, f in enumerate(futures)}
+    try:
+        for future in as_completed(futures):
+            on_result(index[future.key], future.result())
+            future.release()
+    finally:
+        client.cancel(futures)

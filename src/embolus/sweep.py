@@ -1,0 +1,193 @@
+"""Sweeps: one or two axes over any scenario parameter, each cell an ensemble.
+
+Every cell uses the same seed, so cell (x, y) is exactly ``run_ensemble`` of that cell's
+scenario with that seed (common random numbers, which also make maps smoother). The
+result is a Dataset with the swept parameters as dimensions: every scalar per member, the
+shares over each threshold averaged over members, and the mean f(t) with its 95% band.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+import xarray as xr
+
+from ._version import __version__
+from .ensemble import add_band, check_study_args, pad_time, records_to_dataset, run_member, scalar_table, study_attrs
+from .parallel import run_tasks
+from .scenario import ALIASES, Scenario, check_name
+from .store import Store
+from .validation import InvalidValue
+
+UNSWEPT = ("dt", "thresholds")
+
+
+class Axis(NamedTuple):
+    name: str
+    values: tuple
+
+
+def _kind(name: str):
+    if name in ALIASES:
+        return float
+    default = {f.name: f.default for f in dataclasses.fields(Scenario)}[name]
+    return float if default is None else type(default)
+
+
+def _convert(name: str, text: str, spec: str):
+    kind = _kind(name)
+    text = text.strip()
+    try:
+        if kind is bool:
+            if text.lower() not in ("true", "false"):
+                raise ValueError
+            return text.lower() == "true"
+        if kind is int:
+            x = float(text)
+            if not x.is_integer():
+                raise ValueError
+            return int(x)
+        return kind(text)
+    except ValueError:
+        what = {bool: "true or false", int: "whole numbers", float: "numbers", str: "words"}[kind]
+        raise InvalidValue(f"axis = {spec!r}: {name} takes {what}, not {text!r}") from None
+
+
+def parse_axis(spec: str) -> Axis:
+    """``NAME=START:STOP:NUM`` (NUM points, both ends included) or ``NAME=V1,V2,...``."""
+    if not isinstance(spec, str) or "=" not in spec:
+        raise InvalidValue(f"axis = {spec!r}: must be NAME=START:STOP:NUM or NAME=V1,V2,... (e.g. r_mean=0.025:0.25:10)")
+    name, _, rest = spec.partition("=")
+    name = check_name(name.strip())
+    if name in UNSWEPT:
+        raise InvalidValue(f"axis = {spec!r}: {name} cannot be swept (every cell must share it); run separate sweeps")
+    if ":" in rest:
+        parts = rest.split(":")
+        if len(parts) != 3:
+            raise InvalidValue(f"axis = {spec!r}: a range is START:STOP:NUM, e.g. 150:1500:10")
+        try:
+            start, stop, num = float(parts[0]), float(parts[1]), float(parts[2])
+        except ValueError:
+            raise InvalidValue(f"axis = {spec!r}: START, STOP and NUM must be numbers") from None
+        if not num.is_integer() or num < 1:
+            raise InvalidValue(f"axis = {spec!r}: NUM = {parts[2]!r} must be a whole number >= 1 (the grid has no points)")
+        if not (np.isfinite(start) and np.isfinite(stop)):
+            raise InvalidValue(f"axis = {spec!r}: START and STOP must be finite")
+        raw = [f"{float(v):.12g}" for v in np.linspace(start, stop, int(num))]  # 0.06, not 0.060000000000000005
+    else:
+        raw = [v for v in rest.split(",") if v.strip()]
+    values = tuple(_convert(name, v, spec) for v in raw)
+    if not values:
+        raise InvalidValue(f"axis = {spec!r}: the grid has no points")
+    if len(set(values)) != len(values):
+        raise InvalidValue(f"axis = {spec!r}: repeats a value")
+    return Axis(name, values)
+
+
+def cells(scenario: Scenario, axes: list[Axis]) -> list[tuple[tuple, Scenario]]:
+    """Every cell's index and scenario (validated now, before anything runs)."""
+    out = []
+    for index in np.ndindex(*(len(a.values) for a in axes)):
+        changes = {a.name: a.values[i] for a, i in zip(axes, index)}
+        try:
+            out.append((index, scenario.replace(**changes)))
+        except (InvalidValue, TypeError) as exc:
+            where = ", ".join(f"{k} = {v!r}" for k, v in changes.items())
+            raise InvalidValue(f"sweep cell {where}: {exc}") from None
+    return out
+
+
+def cell_dataset(records: list[dict], scenario: Scenario) -> xr.Dataset:
+    """One cell: scalars per member, the mean f(t) and its band (the members' series are dropped)."""
+    ds = add_band(records_to_dataset(records, scenario))
+    ds = ds.drop_vars(["blocked_fraction", "held", "in_tree"])
+    return ds.assign(over_threshold_mean=ds["over_threshold"].mean("member"))
+
+
+class SweepResult:
+    def __init__(self, dataset: xr.Dataset, axes: list[Axis], seed: int):
+        self.dataset = dataset
+        self.axes = axes
+        self.seed = seed
+
+    def cell_tables(self) -> list[dict]:
+        """Per cell: its coordinates and the mean, stderr, min and max of every scalar."""
+        out = []
+        for index in np.ndindex(*(len(a.values) for a in self.axes)):
+            sel = {a.name: a.values[i] for a, i in zip(self.axes, index)}
+            out.append({**sel, **scalar_table(self.dataset.sel(sel))})
+        return out
+
+
+def run_sweep(
+    scenario: Scenario,
+    x: str | Axis,
+    y: str | Axis | None = None,
+    *,
+    members: int = 100,
+    seed: int | None = None,
+    workers: int | None = None,
+    client=None,
+    output=None,
+    resume: bool = False,
+    progress=None,
+) -> SweepResult:
+    """Sweep one or two axes (specs as for the CLI, or :class:`Axis`); each cell an ensemble of ``members``.
+
+    With ``output`` (a .nc path) each finished cell is saved in ``output.parts`` at once,
+    and ``resume=True`` computes only the unfinished cells. ``progress(members_done,
+    members_total, cells_done, cells_total)`` is called as members finish.
+    """
+    members, seed = check_study_args(scenario, members, seed)
+    axes = [a if isinstance(a, Axis) else parse_axis(a) for a in (x, y) if a is not None]
+    if len(axes) == 2 and axes[0].name == axes[1].name:
+        raise InvalidValue(f"axes: x and y both sweep {axes[0].name}")
+    grid = cells(scenario, axes)
+    store = None
+    if output is not None:
+        manifest = {"kind": "sweep", "version": __version__, "scenario": scenario.to_dict(), "seed": str(seed),
+                    "members": members, "axes": [[a.name, list(a.values)] for a in axes]}
+        store = Store(output, manifest, resume=resume)
+    names = ["cell-" + "-".join(f"{i:04d}" for i in index) for index, _ in grid]
+    parts = {}
+    todo = [(c, m) for c in range(len(grid)) if store is None or not store.done(names[c]) for m in range(members)]
+    pending = {}
+    total = len(grid) * members
+    counts = {"members": total - len(todo), "cells": len(grid) - len({c for c, _ in todo})}
+    if progress is not None:
+        progress(counts["members"], total, counts["cells"], len(grid))
+
+    def on_result(i, record):
+        c, _ = todo[i]
+        pending.setdefault(c, []).append(record)
+        counts["members"] += 1
+        if len(pending[c]) == members:
+            part = cell_dataset(pending.pop(c), grid[c][1])
+            if store is not None:
+                store.save(names[c], part)
+            else:
+                parts[c] = part
+            counts["cells"] += 1
+        if progress is not None:
+            progress(counts["members"], total, counts["cells"], len(grid))
+
+    try:
+        run_tasks(run_member, [(grid[c][1], seed, m, False) for c, m in todo], on_result, workers=workers, client=client)
+        if store is not None:
+            parts = {c: store.load(names[c]) for c in range(len(grid))}
+        n_time = max(p.sizes["time"] for p in parts.values())
+        shape = [len(a.values) for a in axes]
+        nested = np.empty(shape, dtype=object)
+        for c, (index, _) in enumerate(grid):
+            part = pad_time(parts[c], n_time, scenario.dt)
+            nested[index] = part.expand_dims({a.name: [a.values[i]] for a, i in zip(axes, index)})
+        ds = xr.combine_nested(nested.tolist(), concat_dim=[a.name for a in axes], combine_attrs="drop")
+        ds.attrs = study_attrs("sweep", scenario, seed, members, axes=[[a.name, list(a.values)] for a in axes])
+        if store is not None:
+            store.finish(ds)
+    finally:
+        if store is not None:
+            store.close()
+    return SweepResult(ds, axes, seed)
