@@ -155,6 +155,7 @@ def build_parser() -> Parser:
     add_run_options(run)
     run.add_argument("--member", type=_number(int, "--member"), default=0, metavar="K", help="ensemble member to rerun alone (0)")
     add_output_options(run, "FILE.csv|FILE.nc")
+    run.add_argument("--plot", metavar="DIR", help="draw the time series, a kymograph and a histogram of no-flow times into DIR")
     run.set_defaults(handler=cmd_run)
 
     ens = sub.add_parser("ensemble", help="many runs of one scenario",
@@ -176,6 +177,24 @@ def build_parser() -> Parser:
     axes.add_argument("--y", metavar="NAME=V1,V2,...", help="second axis, e.g. n_emboli=150:1500:10")
     add_output_options(sw, "FILE.nc")
     sw.set_defaults(handler=cmd_sweep)
+
+    fig = sub.add_parser("figure", help="reproduce one of the paper's figures 3 to 7",
+                         description="Reproduce figure N of the paper: PNG, PDF and the plotted data as NetCDF.")
+    fig.add_argument("number", type=_number(int, "figure"), metavar="N", help="3, 4, 5, 6 or 7")
+    fig.add_argument("--out", required=True, metavar="DIR", help="folder for the figure and its data")
+    fig.add_argument("--quick", action="store_true", help="small ensembles and grids: a preview in under 2 minutes")
+    fig.add_argument("--seed", type=_number(int, "--seed"), default=2013, metavar="N", help="random seed (2013)")
+    fig.add_argument("--workers", type=_number(int, "--workers"), metavar="N", help="local worker processes (all cores)")
+    fig.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask cluster instead")
+    fig.add_argument("--quiet", action="store_true", help="no progress")
+    fig.set_defaults(handler=cmd_figure)
+
+    plot = sub.add_parser("plot", help="draw a saved run, ensemble, sweep or figure",
+                          description="Draw any file written by embolus (run, ensemble, sweep or figure data).")
+    plot.add_argument("file", metavar="FILE.nc")
+    plot.add_argument("--out", metavar="FILE.png|FILE.pdf", help="where to write the picture (default: FILE.png beside the data)")
+    plot.add_argument("--show", action="store_true", help="open a window instead of writing a file")
+    plot.set_defaults(handler=cmd_plot)
     return parser
 
 
@@ -248,12 +267,96 @@ def cmd_run(args) -> int:
             bar.close()
     if args.output:
         result.save(args.output)
+    if args.plot:
+        plotted = draw_run(result, tree, args.plot)
     if args.json:
         print(json.dumps(result.summary))
     else:
         print(format_summary(scenario, result.summary))
         if args.output:
             print(f"wrote {args.output}")
+        if args.plot:
+            print("drew " + ", ".join(plotted))
+    return 0
+
+
+def draw_run(result, tree, folder) -> list[str]:
+    from pathlib import Path
+
+    from . import plots
+
+    check_folder("--plot", folder)
+    folder = Path(folder)
+    written = []
+    written += plots.save(plots.run_timeseries(result), folder / "timeseries")
+    written += plots.save(plots.kymograph(result, tree), folder / "kymograph")
+    written += plots.save(plots.longest_histogram(result.longest_no_flow, result.scenario.thresholds), folder / "longest_no_flow")
+    return [w for w in written if w.endswith(".png")]
+
+
+def check_folder(flag: str, folder) -> None:
+    import os
+    from pathlib import Path
+
+    path = Path(folder)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"{flag} = {str(folder)!r}: cannot make that folder ({exc.strerror})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} = {str(folder)!r}: cannot be written (permission denied)")
+
+
+def cmd_figure(args) -> int:
+    import time
+
+    from .figures import make, spec
+
+    spec(args.number)
+    check_folder("--out", args.out)
+    client = study_context(argparse.Namespace(output=None, scheduler=args.scheduler))
+    bar = StudyProgress(args.quiet, f"figure {args.number}")
+    log = (lambda text: None) if args.quiet or not sys.stderr.isatty() else (lambda text: print(text, file=sys.stderr))
+    start = time.perf_counter()
+    try:
+        paths = make(args.number, args.out, quick=args.quick, seed=args.seed, workers=args.workers, client=client,
+                     progress=bar, log=log)
+    finally:
+        bar.close()
+        if client is not None:
+            client.close()
+    print(f"figure {args.number}: wrote {', '.join(paths)} in {time.perf_counter() - start:.0f} s")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from pathlib import Path
+
+    import xarray as xr
+
+    from . import plots
+    from .results import atomic_path, check_output_path
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise UsageError(f"file = {args.file!r}: no such file")
+    out = args.out or str(path.with_suffix(".png"))
+    if not args.show:
+        check_output_path(out, (".png", ".pdf", ".svg"))
+    plots.interactive(args.show)
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            fig = plots.plot_dataset(ds.load())
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"file = {args.file!r}: not a NetCDF file embolus can read ({exc})") from None
+    if args.show:
+        import matplotlib.pyplot as plt
+
+        plt.show()
+        return 0
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format=Path(out).suffix[1:].lower())
+    print(f"wrote {out}")
     return 0
 
 

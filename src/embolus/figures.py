@@ -1,0 +1,184 @@
+"""The paper's figures 3 to 7 from one call: ``embolus figure N --out DIR``.
+
+Each figure is a list of ensembles (time-series panels) and sweeps (maps) over the
+scenarios of MODEL.md section 7. Their data go to ``DIR/data/`` as they finish (an
+interrupted figure resumes; figures that share an ensemble or a sweep compute it once),
+and the plotted numbers go to ``DIR/figureN.nc``, from which :func:`draw` (and
+``embolus plot``) redraws the figure without running anything.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import xarray as xr
+
+from ._version import __version__
+from .ensemble import run_ensemble
+from .plots import _plt, colorbar, ensemble_curve, map_panel, save, threshold_label, timeseries_panel
+from .results import write_netcdf
+from .scenario import Scenario
+from .sweep import parse_axis, run_sweep
+from .validation import InvalidValue
+
+#: The paper's scenario (MODEL.md section 7): P = 100 mmHg, n = 1500, r_max = 0.3 mm, 1 /s from 10 s.
+PAPER = Scenario(pressure=100.0, n_emboli=1500, r_max=0.3, rate=1.0, t_start=10.0)
+
+
+class Size(NamedTuple):
+    members: int  # per time-series ensemble
+    map_members: int  # per map cell
+    x: str
+    y: str
+
+
+FULL = Size(100, 100, "r_mean=0.025:0.25:10", "n_emboli=150:1500:10")
+QUICK = Size(8, 4, "r_mean=0.05:0.25:3", "n_emboli=300:1500:3")
+
+
+class Panel(NamedTuple):
+    label: str
+    scenario: Scenario
+    thresholds: tuple = (10.0,)  # min, for maps
+
+
+def spec(n: int) -> dict:
+    """The ensembles and maps of figure n."""
+    a0 = PAPER.replace(buoyancy=0.0)
+    a1 = PAPER.replace(buoyancy=1.0)
+    figures = {
+        3: {"caption": "Deformable bubbles against hypothetical rigid spheres ($A_g$ = 0)",
+            "series": [Panel("deformable bubbles", a0), Panel("rigid spheres", a0.replace(deformable=False))],
+            "maps": [Panel("deformable bubbles", a0), Panel("rigid spheres", a0.replace(deformable=False))]},
+        4: {"caption": "Neutrally buoyant ($A_g$ = 0) against highly buoyant ($A_g$ = 1) bubbles",
+            "series": [Panel("$A_g$ = 0", a0), Panel("$A_g$ = 1", a1)],
+            "maps": [Panel("$A_g$ = 0", a0), Panel("$A_g$ = 1", a1)]},
+        5: {"caption": "Inlet pressure 50 against 100 mmHg ($A_g$ = 1)",
+            "series": [Panel("P = 50 mmHg", a1.replace(pressure=50.0)), Panel("P = 100 mmHg", a1)],
+            "maps": []},
+        6: {"caption": "Terminals without flow for 10 min, 1 h and 2 h at 50 and 100 mmHg ($A_g$ = 1)",
+            "series": [],
+            "maps": [Panel("P = 50 mmHg", a1.replace(pressure=50.0), (10.0, 60.0, 120.0)),
+                     Panel("P = 100 mmHg", a1, (10.0, 60.0, 120.0))]},
+        7: {"caption": "Air against a gas 20 times more soluble ($A_g$ = 1)",
+            "series": [Panel("air", a1), Panel("20 times more soluble", a1.replace(solubility=20.0))],
+            "maps": [Panel("air", a1), Panel("20 times more soluble", a1.replace(solubility=20.0))]},
+    }
+    if n not in figures:
+        raise InvalidValue(f"figure = {n!r}: must be one of 3, 4, 5, 6, 7")
+    return figures[n]
+
+
+def _key(kind: str, scenario: Scenario, **extra) -> str:
+    text = json.dumps({"kind": kind, "scenario": scenario.to_dict(), "version": __version__, **extra}, sort_keys=True)
+    return f"{kind}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
+
+
+def _cached(path: Path, compute):
+    if path.exists():
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            return ds.load()
+    compute(path)
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        return ds.load()
+
+
+def make(n: int, out, *, quick: bool = False, seed: int = 2013, workers=None, client=None, progress=None, log=None):
+    """Compute (or reuse) the data of figure n under ``out``, draw it, and write PNG, PDF and NetCDF.
+
+    Returns the paths written.
+    """
+    if client is None and (workers is None or workers > 1):
+        from .parallel import default_workers, local_client
+
+        with local_client(workers or default_workers()) as local:
+            return make(n, out, quick=quick, seed=seed, client=local, progress=progress, log=log)
+    out = Path(out)
+    try:
+        (out / "data").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidValue(f"out = {str(out)!r}: cannot be written ({exc.strerror})") from None
+    fig_spec = spec(n)
+    size = QUICK if quick else FULL
+    say = log or (lambda text: None)
+    data = {}
+    for i, panel in enumerate(fig_spec["series"]):
+        path = out / "data" / f"{_key('ensemble', panel.scenario, members=size.members, seed=seed)}.nc"
+        say(f"figure {n}: ensemble of {size.members} ({panel.label})")
+        ds = _cached(path, lambda p: run_ensemble(panel.scenario, size.members, seed, workers=workers, client=client,
+                                                   output=p, resume=True, progress=progress))
+        curve = ensemble_curve(ds, panel.label)
+        dim = f"time_{i}"
+        data[f"series_{i}_mean"] = (dim, curve["mean"])
+        data[f"series_{i}_low"] = (dim, curve["low"])
+        data[f"series_{i}_high"] = (dim, curve["high"])
+        data[f"series_{i}_time"] = (dim, curve["time_s"], {"units": "s"})
+        data[f"series_{i}_stats"] = ("stat", np.array([curve["t_end_s"], curve["t_clear_s"]]))
+    for i, panel in enumerate(fig_spec["maps"]):
+        scenario = panel.scenario  # every map sweep keeps 10 min, 1 h and 2 h, so figures share them
+        path = out / "data" / f"{_key('sweep', scenario, members=size.map_members, seed=seed, x=size.x, y=size.y)}.nc"
+        say(f"figure {n}: map of {len(parse_axis(size.x).values) * len(parse_axis(size.y).values)} cells "
+            f"x {size.map_members} members ({panel.label})")
+        ds = _cached(path, lambda p: run_sweep(scenario, size.x, size.y, members=size.map_members, seed=seed,
+                                                workers=workers, client=client, output=p, resume=True, progress=progress))
+        shown = ds["over_threshold_mean"].sel(threshold=[t * 60.0 for t in panel.thresholds])
+        share = 100 * shown.transpose("r_mean", "n_emboli", "threshold")
+        data[f"map_{i}"] = (("r_mean", "n_emboli", f"threshold_{i}"), share.values, {"units": "%"})
+        data[f"map_{i}_threshold"] = (f"threshold_{i}", shown["threshold"].values, {"units": "s"})
+        data.setdefault("r_mean", ("r_mean", ds["r_mean"].values, {"units": "mm"}))
+        data.setdefault("n_emboli", ("n_emboli", ds["n_emboli"].values))
+    fig_ds = xr.Dataset(data, coords={"stat": ["t_end_embolisation_s", "t_clear_s"]} if fig_spec["series"] else None)
+    fig_ds.attrs = {
+        "title": f"embolus figure {n}",
+        "caption": fig_spec["caption"],
+        "embolus_version": __version__,
+        "seed": str(seed),
+        "quick": int(quick),
+        "series_labels": json.dumps([p.label for p in fig_spec["series"]]),
+        "series_scenarios": json.dumps([p.scenario.to_dict() for p in fig_spec["series"]]),
+        "map_labels": json.dumps([p.label for p in fig_spec["maps"]]),
+        "map_scenarios": json.dumps([p.scenario.to_dict() for p in fig_spec["maps"]]),
+        "members": json.dumps({"series": size.members, "maps": size.map_members}),
+    }
+    write_netcdf(fig_ds, out / f"figure{n}.nc")
+    paths = save(draw(fig_ds), out / f"figure{n}")
+    return [*paths, str(out / f"figure{n}.nc")]
+
+
+def draw(ds: xr.Dataset):
+    """The figure from its saved data (``figureN.nc``)."""
+    plt = _plt()
+    n = int(ds.attrs["title"].split()[-1])
+    series_labels = json.loads(ds.attrs["series_labels"])
+    map_labels = json.loads(ds.attrs["map_labels"])
+    members = json.loads(ds.attrs["members"])
+    map_rows = ds.sizes.get("threshold_0", 0) if map_labels else 0
+    rows = (1 if series_labels else 0) + map_rows
+    fig = plt.figure(figsize=(9.0, 3.6 * rows + 0.5), layout="constrained")
+    grid = fig.add_gridspec(rows, 2)
+    row = 0
+    letter = iter("abcdefgh")
+    if series_labels:
+        ax = fig.add_subplot(grid[0, :])
+        curves = []
+        for i, label in enumerate(series_labels):
+            stats = ds[f"series_{i}_stats"].values
+            curves.append({"label": label, "time_s": ds[f"series_{i}_time"].values, "mean": ds[f"series_{i}_mean"].values,
+                           "low": ds[f"series_{i}_low"].values, "high": ds[f"series_{i}_high"].values,
+                           "t_end_s": stats[0], "t_clear_s": stats[1]})
+        timeseries_panel(ax, curves, title=f"({next(letter)}) ensemble means of {members['series']} runs, 95% bands")
+        row = 1
+    for j in range(map_rows):
+        for i, label in enumerate(map_labels):
+            ax = fig.add_subplot(grid[row + j, i])
+            th = float(ds[f"map_{i}_threshold"].values[j])
+            mesh = map_panel(ax, ds["r_mean"].values, ds["n_emboli"].values, ds[f"map_{i}"].values[:, :, j],
+                             title=f"({next(letter)}) {label}: no flow >= {threshold_label(th)}")
+            colorbar(fig, mesh, ax, "end arterioles (%)")
+    quick = "\nquick preview: small ensembles and grid, not for publication" if int(ds.attrs.get("quick", 0)) else ""
+    fig.suptitle(f"Figure {n}: {ds.attrs['caption']}{quick}", fontsize=11, x=0.01, ha="left")
+    return fig
