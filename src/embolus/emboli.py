@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .inputs import load_emboli, load_sizes
 from .physics import bifurcation_weights
 
 STREAMS = ("arrival", "size", "angle", "route")
@@ -28,10 +29,15 @@ def streams(seed: int, member: int) -> dict[str, np.random.Generator]:
     return {name: np.random.Generator(np.random.PCG64(ss)) for name, ss in zip(STREAMS, children)}
 
 
+def steps_at_or_after(times: np.ndarray, dt: float) -> np.ndarray:
+    """Index of the first step at time >= each of ``times`` (steps at 0, dt, 2 dt, ...)."""
+    k = np.ceil(np.asarray(times, dtype=float) / dt).astype(np.int64)
+    return k - ((k > 0) & ((k - 1) * dt >= times))
+
+
 def first_step(t_start: float, dt: float) -> int:
     """Index of the first step at time >= t_start (steps at 0, dt, 2 dt, ...)."""
-    k = math.ceil(t_start / dt)
-    return k - 1 if k > 0 and (k - 1) * dt >= t_start else k
+    return int(steps_at_or_after(np.array([t_start]), dt)[0])
 
 
 def arrival_steps(n: int, rate: float, dt: float, t_start: float, rng: np.random.Generator) -> np.ndarray:
@@ -55,6 +61,8 @@ def radii(scenario, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(scenario.r_min, scenario.r_max, n)
     if scenario.distribution == "fixed":
         return np.full(n, scenario.radius)
+    if scenario.distribution == "empirical":
+        return rng.choice(load_sizes(scenario.size_file), n)
     return scenario.median * np.exp(scenario.sigma * rng.standard_normal(n))
 
 
@@ -92,6 +100,10 @@ class Shower(NamedTuple):
 
 
 def shower(scenario, rngs) -> Shower:
+    """The emboli of a run: measured (``scenario.emboli``) or drawn from the arrival and size streams."""
+    if scenario.emboli is not None:
+        times, radius_mm = load_emboli(scenario.emboli)
+        return Shower(steps_at_or_after(times, scenario.dt), np.array(radius_mm))
     return Shower(
         arrival_steps(scenario.n_emboli, scenario.rate, scenario.dt, scenario.t_start, rngs["arrival"]),
         radii(scenario, rngs["size"]),

@@ -8,13 +8,14 @@ arrays and scalars only.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .flow import commit_path, node_below, open_conductances, path_conductance, root_path, upstream_pressure
 from .numba_config import jit
-from .physics import choose, is_held, radius_at_age
+from .physics import aspect_ratio, choose, dissolve_step, is_held, radius_at_age
 
 # embolus status
 WAITING, NEW, FREE, HELD, EXITED, DISSOLVED = 0, 1, 2, 3, 4, 5
@@ -72,16 +73,20 @@ def advance(
     # flow state
     G, hold, no_flow, since,
     # emboli
-    arrival, a0, life, a, pos, status, dp_cache, dp_version, active,
-    # parameters (SI)
-    p_in, p_cap, stiction, deformable, dt,
+    arrival, a0, life, a, a2, pos, status, dp_cache, dp_version, active,
+    # parameters (SI); p_in per step
+    p_in, p_cap, stiction, deformable, dt, deformed, m0, m26,
     # buffers and records
     uniforms, n_uniforms, iv, blocked_fraction, held_series, in_tree_series,
     # scratch
     path, path_g, wf, fl,
     c, k_stop,
 ):
-    """Run steps ``c[K], c[K] + 1, ...`` until the run ends or ``k_stop``; return a code (see module)."""
+    """Run steps ``c[K], c[K] + 1, ...`` until the run ends or ``k_stop``; return a code (see module).
+
+    ``p_in[k]`` is the inlet pressure of step k. With ``deformed``, ``a2`` holds each embolus's
+    squared equivalent radius, advanced each step at the aspect ratio it had in the step before.
+    """
     m = arrival.shape[0]
     n_term = below[0]
     while True:
@@ -95,6 +100,10 @@ def advance(
             return NEED_UNIFORMS
         if iv.shape[0] - c[N_IV] < c[IN_TREE] + n_arr:
             return NEED_INTERVALS
+
+        pk = p_in[k]
+        if k > 0 and pk != p_in[k - 1]:  # held emboli feel a new pressure drop
+            c[VERSION] += 1
 
         # 1. arrivals
         for _ in range(n_arr):
@@ -111,7 +120,16 @@ def advance(
         for j in range(c[N_ACTIVE]):
             e = active[j]
             age = (k - arrival[e]) * dt
-            if age >= life[e]:
+            if deformed:
+                if k > arrival[e]:
+                    x = 0.0
+                    if status[e] == HELD and deformable:
+                        x = aspect_ratio(a[e], radius[pos[e]])
+                    a2[e] = dissolve_step(a2[e], x, dt, m0, m26)
+                gone = not a2[e] > 0.0
+            else:
+                gone = age >= life[e]
+            if gone:
                 if status[e] == HELD:
                     _unblock(pos[e], path, path_g, G, child_start, resistance, parent, hold, no_flow, below, since, iv, c, k)
                     c[HELD_N] -= 1
@@ -119,6 +137,8 @@ def advance(
                 pos[e] = -1
                 c[DISSOLVED_N] += 1
                 c[IN_TREE] -= 1
+            elif deformed:
+                a[e] = math.sqrt(a2[e])
             else:
                 a[e] = radius_at_age(a0[e], age, life[e])
 
@@ -139,12 +159,12 @@ def advance(
                         n = root_path(v, parent, path)
                         if st == NEW:
                             path_conductance(path, n, True, G, child_start, resistance, hold, path_g)
-                            dp = upstream_pressure(path, n, path_g, p_in, p_cap, resistance, hold) - p_cap
+                            dp = upstream_pressure(path, n, path_g, pk, p_cap, resistance, hold) - p_cap
                         elif dp_version[e] == c[VERSION]:
                             dp = dp_cache[e]
                         else:
                             _gather(path, n, G, path_g)
-                            dp = upstream_pressure(path, n, path_g, p_in, p_cap, resistance, hold) - p_cap
+                            dp = upstream_pressure(path, n, path_g, pk, p_cap, resistance, hold) - p_cap
                             dp_cache[e] = dp
                             dp_version[e] = c[VERSION]
                         held = is_held(ae, radius[v], dp, stiction, True)
@@ -164,7 +184,7 @@ def advance(
             # a free embolus: wait where there is no flow, else travel down
             n = root_path(v, parent, path)
             _gather(path, n, G, path_g)
-            p_up = upstream_pressure(path, n, path_g, p_in, p_cap, resistance, hold)
+            p_up = upstream_pressure(path, n, path_g, pk, p_cap, resistance, hold)
             if not (p_up - p_cap) * G[v] > 0.0:
                 continue
             while True:
@@ -190,7 +210,7 @@ def advance(
                     else:
                         n = root_path(v, parent, path)
                         path_conductance(path, n, True, G, child_start, resistance, hold, path_g)
-                        dp = upstream_pressure(path, n, path_g, p_in, p_cap, resistance, hold) - p_cap
+                        dp = upstream_pressure(path, n, path_g, pk, p_cap, resistance, hold) - p_cap
                         held = is_held(ae, radius[v], dp, stiction, True)
                     if held:
                         _block(v, deformable, path, path_g, G, child_start, resistance, parent, hold, no_flow, below, since, c, k)
@@ -340,12 +360,16 @@ class EngineOutput:
     intervals: np.ndarray  # (vessel, first step, end step) of every blockage
 
 
-def run(tree, arrival, a0, life, weight, route_rng, *, p_in, p_cap, stiction, deformable, dt, max_steps, progress=None, chunk=2000):
+def run(tree, arrival, a0, life, weight, route_rng, *, p_in, p_cap, stiction, deformable, dt, max_steps,
+        deformed=False, m0=0.0, m26=0.0, progress=None, chunk=2000):
     """Run the engine to the end or to ``max_steps`` recorded steps.
 
     ``arrival`` (step of entry, non-decreasing), ``a0`` (m) and ``life`` (s) describe the
     emboli; ``weight`` is each vessel's routing weight as a child; ``route_rng`` a NumPy
-    Generator that supplies the routing draws. ``progress(step)`` is called between chunks.
+    Generator that supplies the routing draws. ``p_in`` is the inlet pressure (Pa), a scalar
+    or one per step (at least ``max_steps``). ``deformed`` switches to deformation-aware
+    dissolution with m_0 = ``m0`` and m_2.6 = ``m26`` (s/m^2; ``life`` then only bounds the
+    run). ``progress(step)`` is called between chunks.
     """
     n = tree.n_vessels
     m = arrival.shape[0]
@@ -355,6 +379,10 @@ def run(tree, arrival, a0, life, weight, route_rng, *, p_in, p_cap, stiction, de
     no_flow = np.zeros(n, dtype=np.int32)
     since = np.full(n, -1, dtype=np.int32)
     a = np.zeros(m)
+    a2 = a0 * a0
+    p_in = np.full(max_steps, p_in, dtype=float) if np.ndim(p_in) == 0 else np.ascontiguousarray(p_in, dtype=float)
+    if p_in.shape[0] < max_steps:
+        raise ValueError(f"p_in has {p_in.shape[0]} steps: needs max_steps = {max_steps}")
     pos = np.full(m, -1, dtype=np.int64)
     status = np.zeros(m, dtype=np.int8)
     dp_cache = np.zeros(m)
@@ -376,8 +404,8 @@ def run(tree, arrival, a0, life, weight, route_rng, *, p_in, p_cap, stiction, de
         code = advance(
             tree.parent, tree.child_start, tree.radius, tree.resistance, tree.n_terminals_below, weight, tree.max_depth,
             G, hold, no_flow, since,
-            arrival, a0, life, a, pos, status, dp_cache, dp_version, active,
-            p_in, p_cap, stiction, deformable, dt,
+            arrival, a0, life, a, a2, pos, status, dp_cache, dp_version, active,
+            p_in, p_cap, stiction, deformable, dt, deformed, m0, m26,
             uniforms, uniforms.shape[0], iv, fraction, held, in_tree,
             path, path_g, wf, fl,
             c, k_stop,

@@ -96,3 +96,62 @@ def choose(u, weighted_flow, flow):
             if target < cum:
                 return i
     return last
+
+
+# Deformation-aware dissolution (Branger & Eckmann 1999, eq. 19; the paper's section 2.3).
+M0_AIR = 97.5  # m_0 of air, min/mm^2 (sphere, X = 0)
+M26_AIR = 130.9  # m_2.6 of air, min/mm^2 (cylinder, X = 2.6)
+X_CYLINDER = 2.6
+SPHERE_RADIUS_PER_V = (3.0 / (4.0 * math.pi)) ** (2.0 / 3.0)  # a^2 = this * V^(2/3)
+
+
+@jit
+def m_of_aspect(x, m0, m26):
+    """m_X: linear in the aspect ratio ``x`` between m_0 (x = 0) and m_2.6 (x = 2.6), constant beyond.
+
+    Any unit, as long as ``m0`` and ``m26`` share it (min/mm^2 or s/m^2).
+    """
+    if x >= X_CYLINDER:
+        return m26
+    return m0 + (m26 - m0) * (x / X_CYLINDER)
+
+
+@jit
+def dissolution_constant(x, m0, m26):
+    """C(X) = 2 m_X pi^(1/3) (2 + X) (4/3 + X)^(-2/3), with d(V^(2/3))/dt = -1/C(X).
+
+    In s/m^2 for ``m0``, ``m26`` in s/m^2. At fixed X a bubble of volume V0 lives C(X) V0^(2/3)
+    (the paper's T'_X); at X = 0 that is 4 pi m_0 a0^2, the spherical lifetime.
+    """
+    return 2.0 * m_of_aspect(x, m0, m26) * math.pi ** (1.0 / 3.0) * (2.0 + x) * (4.0 / 3.0 + x) ** (-2.0 / 3.0)
+
+
+@jit
+def aspect_ratio(a, r):
+    """X = Lc / r of a bubble of radius ``a`` (m) squeezed into a vessel of radius ``r`` (m); 0 if it fits."""
+    if a <= r:
+        return 0.0
+    return cylinder_length(a, r) / r
+
+
+@jit
+def dissolve_step(a2, x, dt, m0, m26):
+    """Squared equivalent radius a^2 (m^2) after ``dt`` (s) at a fixed aspect ratio ``x``.
+
+    With X fixed, d(V^(2/3))/dt = -1/C(X) exactly, so a^2 falls by dt (3/(4 pi))^(2/3) / C(X)
+    (at X = 0: dt / (4 pi m_0), the paper's law). ``m0``, ``m26`` in s/m^2. Not positive: gone.
+    """
+    return a2 - dt * SPHERE_RADIUS_PER_V / dissolution_constant(x, m0, m26)
+
+
+def lifetime_bound(a0, r_min, m0, m26):
+    """Upper bound (s) on the deformed-dissolution lifetime of bubbles of initial radius ``a0`` (m); arrays work.
+
+    C(X) grows with X, and X is largest for the bubble at its initial size in the narrowest
+    vessel (radius ``r_min``, m), so no bubble lives longer than a0^2 C(X_max) / (3/(4 pi))^(2/3).
+    """
+    a0 = np.asarray(a0, dtype=float)
+    x = np.where(a0 > r_min, (4.0 / 3.0) * (a0**3 - r_min**3) / r_min**3, 0.0)
+    m_x = np.where(x >= X_CYLINDER, m26, m0 + (m26 - m0) * (x / X_CYLINDER))
+    c = 2.0 * m_x * math.pi ** (1.0 / 3.0) * (2.0 + x) * (4.0 / 3.0 + x) ** (-2.0 / 3.0)
+    return a0 * a0 * c / SPHERE_RADIUS_PER_V

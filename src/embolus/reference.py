@@ -8,14 +8,16 @@ records. The tests run the engine against it on small trees; they must agree to 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import engine
 from ._version import __version__
 from .flow import levels_of, solve
-from .physics import choose, is_held, radius_at_age
+from .physics import aspect_ratio, choose, dissolve_step, is_held, radius_at_age
 from .results import RunResult
-from .simulate import Prepared, check_seed, tree_for
+from .simulate import Prepared, check_seed, dissolution_args, tree_for, with_pressure
 from .units import mmhg_to_pa
 
 
@@ -30,14 +32,17 @@ def longest_and_total(no_flow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return longest, no_flow.sum(axis=0).astype(np.int64)
 
 
-def run(tree, prep: Prepared, *, p_in, p_cap, stiction, deformable, dt) -> engine.EngineOutput:
+def run(tree, prep: Prepared, *, p_in, p_cap, stiction, deformable, dt, deformed=False, m0=0.0, m26=0.0) -> engine.EngineOutput:
+    """``p_in``: inlet pressure (Pa) of each step; ``deformed``: deformation-aware dissolution."""
     levels = levels_of(tree)
     hold = np.zeros(tree.n_vessels, dtype=np.int64)
-    sol = solve(tree, hold > 0, p_in, p_cap, levels)
+    p = p_in[0]
+    sol = solve(tree, hold > 0, p, p_cap, levels)
     m = prep.arrival.shape[0]
     status = ["waiting"] * m
     pos = [-1] * m
     size = [0.0] * m
+    a2 = [float(a * a) for a in prep.a0]  # squared equivalent radius, m^2 (deformed dissolution)
     fractions, helds, in_trees, rows, intervals = [], [], [], [], []
     since = {}
     counts = {"exited": 0, "dissolved": 0}
@@ -47,7 +52,7 @@ def run(tree, prep: Prepared, *, p_in, p_cap, stiction, deformable, dt) -> engin
         if entering:
             trial = hold.copy()
             trial[v] += 1
-            p_up = solve(tree, trial > 0, p_in, p_cap, levels).p_up[v]
+            p_up = solve(tree, trial > 0, p, p_cap, levels).p_up[v]
         else:
             p_up = sol.p_up[v]
         return is_held(size[e], tree.radius[v], p_up - p_cap, stiction, deformable)
@@ -61,20 +66,33 @@ def run(tree, prep: Prepared, *, p_in, p_cap, stiction, deformable, dt) -> engin
             if k > since[v]:
                 intervals.append((v, since[v], k))
             del since[v]
-        sol = solve(tree, hold > 0, p_in, p_cap, levels)
+        sol = solve(tree, hold > 0, p, p_cap, levels)
 
     for k in range(prep.max_steps):
+        if p_in[k] != p:
+            p = p_in[k]
+            sol = solve(tree, hold > 0, p, p_cap, levels)
         while arrived < m and prep.arrival[arrived] == k:
             status[arrived], pos[arrived] = "new", 0
             arrived += 1
         for e in range(arrived):
             if status[e] in ("new", "free", "held"):
                 age = (k - prep.arrival[e]) * dt
-                if age >= prep.life[e]:
+                if deformed:
+                    if k > prep.arrival[e]:
+                        held_deformed = status[e] == "held" and deformable
+                        x = aspect_ratio(size[e], tree.radius[pos[e]]) if held_deformed else 0.0
+                        a2[e] = dissolve_step(a2[e], x, dt, m0, m26)
+                    gone = not a2[e] > 0.0
+                else:
+                    gone = age >= prep.life[e]
+                if gone:
                     if status[e] == "held":
                         change(pos[e], -1, k)
                     status[e], pos[e] = "dissolved", -1
                     counts["dissolved"] += 1
+                elif deformed:
+                    size[e] = math.sqrt(a2[e])
                 else:
                     size[e] = radius_at_age(prep.a0[e], age, prep.life[e])
         for e in range(arrived):
@@ -135,7 +153,7 @@ def simulate_reference(scenario, *, seed: int, member: int = 0, tree=None) -> Ru
     prep = Prepared(scenario, tree, seed, member)
     out = run(
         tree, prep,
-        p_in=mmhg_to_pa(scenario.pressure), p_cap=mmhg_to_pa(scenario.capillary_pressure),
-        stiction=scenario.stiction, deformable=scenario.deformable, dt=scenario.dt,
+        p_in=prep.p_in, p_cap=mmhg_to_pa(scenario.capillary_pressure),
+        stiction=scenario.stiction, deformable=scenario.deformable, dt=scenario.dt, **dissolution_args(scenario),
     )
-    return RunResult.from_engine(out, scenario, seed, member, prep.arrival, __version__)
+    return with_pressure(RunResult.from_engine(out, scenario, seed, member, prep.arrival, __version__), prep)

@@ -6,9 +6,12 @@ import dataclasses
 import difflib
 from dataclasses import dataclass, field
 
+from .inputs import check_path, load_emboli, load_pressure_trace, load_sizes
+from .presets import gas_solubility, size_preset
 from .validation import InvalidType, InvalidValue, check_choice, check_int, check_real
 
-DISTRIBUTIONS = ("uniform", "fixed", "lognormal")
+DISTRIBUTIONS = ("uniform", "fixed", "lognormal", "empirical")
+DISSOLUTIONS = ("sphere", "deformed")
 
 
 @dataclass(frozen=True)
@@ -32,7 +35,8 @@ class Scenario:
         solubility: factor s on the dissolution rate: m = m0 / s.
         n_emboli: number of emboli that enter.
         distribution: "uniform" (radius on [r_min, r_max]), "fixed" (every embolus of
-            ``radius``) or "lognormal" (median ``median``, shape ``sigma``).
+            ``radius``), "lognormal" (median ``median``, shape ``sigma``) or "empirical"
+            (radii resampled, with replacement, from the measured sizes in ``size_file``).
         r_min, r_max, radius, median: radii, mm.
         sigma: standard deviation of log(radius).
         rate: mean arrival rate, emboli per s (Poisson).
@@ -41,6 +45,18 @@ class Scenario:
         dt: time step, s.
         t_max: stop here, s (None: run until every embolus has left or dissolved).
         thresholds: no-flow durations reported, min.
+    Clinical inputs (see docs/clinical.md):
+        emboli: CSV of measured emboli (``time_s`` and ``diameter_um`` or ``radius_mm``),
+            or None. Replaces the random arrivals and sizes; ``n_emboli`` is set to its rows.
+        size_file: CSV of measured sizes for distribution = "empirical".
+        pressure_trace: CSV of the inlet pressure (``time_s``, ``pressure_mmhg``),
+            interpolated at each step; replaces ``pressure``.
+        pulse_amplitude, pulse_period: a pulse P + A sin(2 pi t / T) on the inlet
+            pressure, A in mmHg (0: steady), T in s.
+        dissolution: "sphere" (the paper: every bubble dissolves as a sphere) or
+            "deformed" (a held bubble dissolves at its aspect ratio X = Lc / r).
+        m26: dissolution constant of air at aspect ratio X = 2.6, min/mm^2 ("deformed").
+    Presets (to ``replace`` and config files): ``sizes="chung2015"``, ``gas="soluble20"``.
     """
 
     levels: int = 18
@@ -67,6 +83,13 @@ class Scenario:
     dt: float = 1.0
     t_max: float | None = None
     thresholds: tuple = field(default=(10.0, 60.0, 120.0))
+    emboli: str | None = None
+    size_file: str | None = None
+    pressure_trace: str | None = None
+    pulse_amplitude: float = 0.0
+    pulse_period: float = 1.0
+    dissolution: str = "sphere"
+    m26: float = 130.9
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -118,6 +141,40 @@ class Scenario:
         if not thresholds:
             raise InvalidValue("thresholds = (): must name at least one duration in min")
         set_(self, "thresholds", tuple(check_real("thresholds", x, 0.0, strict_low=True) for x in thresholds))
+        self._check_clinical()
+
+    def _check_clinical(self):
+        set_ = object.__setattr__
+        for name in ("emboli", "size_file", "pressure_trace"):
+            set_(self, name, check_path(name, getattr(self, name)))
+        if self.emboli is not None:
+            set_(self, "n_emboli", int(load_emboli(self.emboli)[0].shape[0]))
+        if (self.distribution == "empirical") != (self.size_file is not None):
+            if self.size_file is None:
+                raise InvalidValue("size_file = None: distribution = 'empirical' needs size_file")
+            raise InvalidValue(f"size_file = {self.size_file!r}: only used with distribution = 'empirical', not {self.distribution!r}")
+        if self.size_file is not None:
+            load_sizes(self.size_file)
+        set_(self, "pulse_amplitude", check_real("pulse_amplitude", self.pulse_amplitude, 0.0))
+        set_(self, "pulse_period", check_real("pulse_period", self.pulse_period, 0.0, strict_low=True))
+        if self.pressure_trace is not None:
+            if self.pulse_amplitude > 0.0:
+                raise InvalidValue(f"pulse_amplitude = {self.pulse_amplitude:g}: a pulse and a pressure_trace cannot be combined")
+            load_pressure_trace(self.pressure_trace, self.capillary_pressure)
+        if self.pulse_amplitude > 0.0:
+            span = self.pressure - self.capillary_pressure
+            if not self.pulse_amplitude < span:
+                raise InvalidValue(
+                    f"pulse_amplitude = {self.pulse_amplitude:g}: must be below pressure - capillary_pressure = {span:g} mmHg, "
+                    "so that the pressure stays above the capillary pressure"
+                )
+            if self.dt > self.pulse_period / 4:
+                raise InvalidValue(
+                    f"pulse_period = {self.pulse_period:g}: needs dt <= period / 4 = {self.pulse_period / 4:g} s to resolve the pulse "
+                    f"(dt = {self.dt:g} s)"
+                )
+        check_choice("dissolution", self.dissolution, DISSOLUTIONS)
+        set_(self, "m26", check_real("m26", self.m26, 0.0, strict_low=True))
 
     # derived quantities
     @property
@@ -144,7 +201,8 @@ class Scenario:
         return (base or cls()).replace(**values)
 
 
-ALIASES = ("r_mean",)
+ALIASES = ("r_mean", "sizes", "gas")
+SIZE_FIELDS = ("distribution", "r_min", "r_max", "radius", "median", "sigma", "size_file")
 
 
 def parameter_names() -> list[str]:
@@ -160,9 +218,22 @@ def check_name(name: str) -> str:
     return name
 
 
+def _refuse_both(changes: dict, key: str, others) -> None:
+    for other in others:
+        if key in changes and other in changes:
+            raise InvalidValue(f"{key} = {changes[key]!r} and {other} = {changes[other]!r}: give one, not both")
+
+
 def _expand(changes: dict) -> dict:
     changes = dict(changes)
+    _refuse_both(changes, "emboli", ("n_emboli", "sizes", "r_mean"))
+    _refuse_both(changes, "gas", ("solubility",))
+    _refuse_both(changes, "sizes", ("r_mean",) + SIZE_FIELDS)
+    if "sizes" in changes:
+        changes.update({"r_min": 0.0, "radius": None, "median": None, "sigma": None, "size_file": None}, **size_preset(changes.pop("sizes")))
+    if "gas" in changes:
+        changes["solubility"] = gas_solubility(changes.pop("gas"))
     if "r_mean" in changes:
         r_mean = check_real("r_mean", changes.pop("r_mean"), 0.0, strict_low=True)
-        changes.update(distribution="uniform", r_min=0.0, r_max=2.0 * r_mean, radius=None, median=None, sigma=None)
+        changes.update(distribution="uniform", r_min=0.0, r_max=2.0 * r_mean, radius=None, median=None, sigma=None, size_file=None)
     return changes

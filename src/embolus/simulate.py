@@ -10,7 +10,8 @@ import numpy as np
 from . import engine
 from ._version import __version__
 from .emboli import routing_weights, shower, streams
-from .physics import lifetime
+from .inputs import inlet_pressure
+from .physics import lifetime, lifetime_bound
 from .results import RunResult
 from .scenario import Scenario
 from .tree import Tree, symmetric_tree
@@ -48,7 +49,22 @@ class Prepared:
         self.life = lifetime(self.a0, m_to_si(scenario.m))
         self.weight = routing_weights(tree.child_start, scenario.buoyancy, rngs["angle"])
         self.route_rng = rngs["route"]
-        self.max_steps = max_steps(scenario, self.arrival, self.life)
+        bound = self.life
+        if scenario.dissolution == "deformed":  # held bubbles live longer; bound the run by the slowest
+            d = dissolution_args(scenario)
+            bound = lifetime_bound(self.a0, float(tree.radius.min()), d["m0"], d["m26"])
+        self.max_steps = max_steps(scenario, self.arrival, bound)
+        self.p_mmhg = inlet_pressure(scenario, self.max_steps)
+        self.p_in = mmhg_to_pa(self.p_mmhg)  # Pa, per step
+
+
+def dissolution_args(scenario: Scenario) -> dict:
+    """The engine's dissolution parameters (m in s/m^2, scaled by the solubility)."""
+    return {
+        "deformed": scenario.dissolution == "deformed",
+        "m0": m_to_si(scenario.m),
+        "m26": m_to_si(scenario.m26 / scenario.solubility),
+    }
 
 
 def max_steps(scenario: Scenario, arrival: np.ndarray, life: np.ndarray) -> int:
@@ -76,8 +92,16 @@ def simulate(scenario: Scenario | None = None, *, seed: int | None = None, membe
     prep = Prepared(scenario, tree, seed, member)
     out = engine.run(
         tree, prep.arrival, prep.a0, prep.life, prep.weight, prep.route_rng,
-        p_in=mmhg_to_pa(scenario.pressure), p_cap=mmhg_to_pa(scenario.capillary_pressure),
+        p_in=prep.p_in, p_cap=mmhg_to_pa(scenario.capillary_pressure),
         stiction=scenario.stiction, deformable=scenario.deformable, dt=scenario.dt,
-        max_steps=prep.max_steps, progress=progress,
+        max_steps=prep.max_steps, progress=progress, **dissolution_args(scenario),
     )
-    return RunResult.from_engine(out, scenario, seed, member, prep.arrival, __version__)
+    return with_pressure(RunResult.from_engine(out, scenario, seed, member, prep.arrival, __version__), prep)
+
+
+def with_pressure(result: RunResult, prep: Prepared) -> RunResult:
+    """Add the inlet pressure (mmHg) of each recorded step to the dataset when it changes."""
+    p = prep.p_mmhg[: result.time.shape[0]]
+    if p.shape[0] and np.any(p != p[0]):
+        result.dataset["inlet_pressure"] = ("time", p, {"long_name": "inlet pressure at the root", "units": "mmHg"})
+    return result

@@ -1,0 +1,188 @@
+"""Measured inputs read from CSV files: emboli, embolus sizes and blood-pressure traces.
+
+A file has one header line naming its columns, then one row per line. Lines that start
+with ``#`` and blank lines are skipped; a ``#`` later in a line starts a comment; columns
+other than the ones read are ignored. Every error names the parameter, the file, the line
+(counted from 1, as an editor does) and the column. Files are parsed by pandas' C reader
+and checked with vectorised NumPy; the line of a bad value is found only once a check has
+failed. Loaded files are cached by path, modification time and size.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+
+import numpy as np
+
+from .validation import InvalidType, InvalidValue
+
+SIZE_COLUMNS = ("diameter_um", "radius_mm")
+
+
+def check_path(name: str, value) -> str | None:
+    """``value`` as a path string (None stays None); the file must exist."""
+    if value is None:
+        return None
+    if not isinstance(value, (str, os.PathLike)):
+        raise InvalidType(f"{name} = {value!r}: must be the path of a CSV file")
+    path = os.fspath(value)
+    if not os.path.isfile(path):
+        raise InvalidValue(f"{name} = {path!r}: no such file")
+    return path
+
+
+def _stamp(path: str):
+    st = os.stat(path)
+    return os.path.abspath(path), st.st_mtime_ns, st.st_size
+
+
+def _data_lines(path: str) -> list[int]:
+    """Line numbers of the header and of each data row, by the rule pandas follows (slow path)."""
+    with open(path, encoding="utf-8", errors="replace", newline="") as fh:
+        lines = fh.read().splitlines()
+    return [i for i, line in enumerate(lines, 1) if line.strip() and not line.startswith("#")]
+
+
+class _Table:
+    """The columns of one CSV file, with errors that name the line."""
+
+    def __init__(self, name: str, path: str):
+        import pandas as pd
+
+        self.name, self.path = name, path
+        where = f"{name} = {path!r}"
+        try:
+            frame = pd.read_csv(path, comment="#", skipinitialspace=True, dtype=str, keep_default_na=False)
+        except pd.errors.EmptyDataError:
+            raise InvalidValue(f"{where}: the file is empty (it needs a header line and one row per line)") from None
+        except pd.errors.ParserError as exc:
+            raise InvalidValue(f"{where}: not a valid CSV file ({str(exc).strip()})") from None
+        except UnicodeDecodeError:
+            raise InvalidValue(f"{where}: not a text file") from None
+        except OSError as exc:
+            raise InvalidValue(f"{where}: cannot be read ({exc.strerror})") from None
+        frame.columns = [str(c).strip() for c in frame.columns]
+        self.frame = frame
+        if frame.shape[0] == 0:
+            raise InvalidValue(f"{where}: has a header but no rows")
+
+    def fail(self, row: int | None, column: str, what: str):
+        lines = _data_lines(self.path)
+        line = lines[0] if row is None else lines[1 + row]
+        raise InvalidValue(f"{self.name} = {self.path!r}: line {line}, column {column}: {what}")
+
+    def has(self, column: str) -> bool:
+        return column in self.frame.columns
+
+    def require(self, *columns: str) -> None:
+        for column in columns:
+            if not self.has(column):
+                found = ", ".join(self.frame.columns)
+                self.fail(None, column, f"missing (the header names: {found})")
+
+    def numbers(self, column: str, low: float = 0.0) -> np.ndarray:
+        """The column as finite floats >= ``low``."""
+        import pandas as pd
+
+        text = self.frame[column]
+        values = pd.to_numeric(text, errors="coerce").to_numpy(dtype=float)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raw = text.iloc[row].strip()
+            if raw == "":
+                self.fail(row, column, "empty: needs a number")
+            try:
+                float(raw)
+            except ValueError:
+                self.fail(row, column, f"{raw!r} is not a number")
+            self.fail(row, column, f"{raw!r}: must be a finite number")
+        below = values < low
+        if below.any():
+            row = int(np.flatnonzero(below)[0])
+            self.fail(row, column, f"{text.iloc[row].strip()}: must not be below {low:g}")
+        values.flags.writeable = False
+        return values
+
+    def ordered_times(self, strict: bool) -> np.ndarray:
+        t = self.numbers("time_s")
+        step = np.diff(t)
+        bad = step <= 0 if strict else step < 0
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0]) + 1
+            rule = "strictly increasing" if strict else "in order (not decreasing)"
+            self.fail(row, "time_s", f"{t[row]:g} after {t[row - 1]:g}: times must be {rule}")
+        return t
+
+    def radii_mm(self) -> np.ndarray:
+        present = [c for c in SIZE_COLUMNS if self.has(c)]
+        if len(present) != 1:
+            what = "both given: keep one" if present else "missing: give one of them"
+            self.fail(None, " or ".join(SIZE_COLUMNS), what)
+        values = self.numbers(present[0])
+        if present[0] == "diameter_um":
+            values = values * 0.5e-3
+            values.flags.writeable = False
+        return values
+
+
+@functools.lru_cache(maxsize=16)
+def _emboli(name, path, _stamp):
+    table = _Table(name, path)
+    table.require("time_s")
+    return table.ordered_times(strict=False), table.radii_mm()
+
+
+@functools.lru_cache(maxsize=16)
+def _sizes(name, path, _stamp):
+    return _Table(name, path).radii_mm()
+
+
+@functools.lru_cache(maxsize=16)
+def _trace(name, path, _stamp):
+    table = _Table(name, path)
+    table.require("time_s", "pressure_mmhg")
+    return table, table.ordered_times(strict=True), table.numbers("pressure_mmhg", -math.inf)
+
+
+def load_emboli(path: str, name: str = "emboli") -> tuple[np.ndarray, np.ndarray]:
+    """Measured emboli: (time of arrival, s, non-decreasing; initial radius, mm), one per row.
+
+    Columns ``time_s`` and one of ``diameter_um`` (um) or ``radius_mm`` (mm).
+    """
+    return _emboli(name, path, _stamp(path))
+
+
+def load_sizes(path: str, name: str = "size_file") -> np.ndarray:
+    """Measured embolus radii (mm), from a column ``diameter_um`` or ``radius_mm``."""
+    return _sizes(name, path, _stamp(path))
+
+
+def load_pressure_trace(path: str, above: float, name: str = "pressure_trace") -> tuple[np.ndarray, np.ndarray]:
+    """A blood-pressure record: (time, s, strictly increasing; inlet pressure, mmHg, each > ``above``).
+
+    Columns ``time_s`` and ``pressure_mmhg``.
+    """
+    table, t, p = _trace(name, path, _stamp(path))
+    low = p <= above
+    if low.any():
+        row = int(np.flatnonzero(low)[0])
+        table.fail(row, "pressure_mmhg", f"{p[row]:g}: must be above capillary_pressure = {above:g} mmHg")
+    return t, p
+
+
+def inlet_pressure(scenario, n_steps: int) -> np.ndarray:
+    """Inlet pressure (mmHg) at each step's time k dt, k = 0 .. n_steps - 1.
+
+    A trace is interpolated linearly; before its first sample it holds the first pressure,
+    after its last the last. A pulse is P + A sin(2 pi t / T). Otherwise P throughout.
+    """
+    t = np.arange(n_steps) * scenario.dt
+    if scenario.pressure_trace is not None:
+        ts, ps = load_pressure_trace(scenario.pressure_trace, scenario.capillary_pressure)
+        return np.interp(t, ts, ps)
+    if scenario.pulse_amplitude > 0.0:
+        return scenario.pressure + scenario.pulse_amplitude * np.sin(2.0 * math.pi * t / scenario.pulse_period)
+    return np.full(n_steps, scenario.pressure)

@@ -1,0 +1,50 @@
+"""Named presets: clinical embolus sizes and gases. Each expands to plain Scenario fields.
+
+Sizes ``chung2015``: the bubbles detected and sized by transcranial Doppler during cardiac
+surgery, Chung et al. 2015 (PLoS ONE 10:e0122166): median diameter 33 um, interquartile
+range 18 to 69 um. Fitted as a log-normal: the median is kept exactly (33 um, radius
+0.0165 mm) and sigma is the least-squares fit of the two log-quartiles about it,
+sigma = ln(Q3 / Q1) / (2 z_0.75) = 0.996, z_0.75 = 0.6745 the upper quartile of the
+standard normal. The fitted quartiles are 16.9 and 64.6 um.
+
+Gases: ``air`` (m_0 = 97.5 min/mm^2, solubility 1) and ``soluble20``, the paper's
+hypothetical gas 20 times more soluble than air (solubility 20, m = 97.5 / 20 min/mm^2).
+"""
+
+from __future__ import annotations
+
+import math
+from statistics import NormalDist
+
+from .validation import check_choice
+
+CHUNG2015_DIAMETER_UM = {"median": 33.0, "q1": 18.0, "q3": 69.0}
+
+
+def lognormal_from_quartiles(median: float, q1: float, q3: float) -> tuple[float, float]:
+    """(median, sigma) of a log-normal with this median and sigma fitted to the quartiles q1, q3.
+
+    Least squares of ln q1 = ln median - z sigma and ln q3 = ln median + z sigma, z = z_0.75.
+    """
+    z = NormalDist().inv_cdf(0.75)
+    return median, math.log(q3 / q1) / (2.0 * z)
+
+
+def _chung2015() -> dict:
+    d = CHUNG2015_DIAMETER_UM
+    median_um, sigma = lognormal_from_quartiles(d["median"], d["q1"], d["q3"])
+    return {"distribution": "lognormal", "median": median_um / 2 / 1000, "sigma": sigma}
+
+
+SIZE_PRESETS = {"chung2015": _chung2015()}
+GAS_PRESETS = {"air": 1.0, "soluble20": 20.0}
+
+
+def size_preset(name: str) -> dict:
+    """Scenario fields of the size preset ``name``."""
+    return dict(SIZE_PRESETS[check_choice("sizes", name, tuple(SIZE_PRESETS))])
+
+
+def gas_solubility(name: str) -> float:
+    """The solubility factor of the gas preset ``name``."""
+    return GAS_PRESETS[check_choice("gas", name, tuple(GAS_PRESETS))]
