@@ -70,3 +70,57 @@ def test_choose_is_proportional_and_never_picks_zero():
     # every weighted flow zero: choose by flow alone
     assert choose(0.9, np.zeros(2), np.array([0.0, 2.0])) == 1
     assert choose(0.5, np.zeros(2), np.zeros(2)) == -1
+
+
+# deformation-aware dissolution
+from embolus.physics import (  # noqa: E402
+    SPHERE_RADIUS_PER_V, aspect_ratio, dissolution_constant, dissolve_step, lifetime_bound, m_of_aspect,
+)
+
+M0, M26 = m_to_si(97.5), m_to_si(130.9)
+
+
+@pytest.mark.parametrize("x, expected", [(0.0, 97.5), (1.3, 114.2), (2.6, 130.9), (5.0, 130.9)])
+def test_m_x_is_linear_up_to_2_6_and_constant_beyond(x, expected):
+    assert m_of_aspect(x, 97.5, 130.9) == pytest.approx(expected, rel=1e-14)
+
+
+def test_at_x_zero_the_deformed_law_is_the_papers_lifetime():
+    for a0_mm in (0.01, 0.15, 0.3):
+        a0 = a0_mm * MM
+        v0 = 4 / 3 * math.pi * a0**3
+        assert dissolution_constant(0.0, M0, M26) * v0 ** (2 / 3) == pytest.approx(lifetime(a0, M0), rel=1e-14)
+        # the exact step update: a^2 falls linearly to zero at the paper's lifetime
+        life = lifetime(a0, M0)
+        assert dissolve_step(a0 * a0, 0.0, life, M0, M26) == pytest.approx(0.0, abs=1e-15 * a0 * a0)
+        half = dissolve_step(a0 * a0, 0.0, 0.75 * life, M0, M26)
+        assert math.sqrt(half) == pytest.approx(radius_at_age(a0, 0.75 * life, life), rel=1e-12)
+
+
+def test_dissolution_constant_is_the_papers_formula_and_grows_with_x():
+    for x in (0.5, 2.6, 10.0):
+        m_x = m_of_aspect(x, M0, M26)
+        assert dissolution_constant(x, M0, M26) == pytest.approx(2 * m_x * math.pi ** (1 / 3) * (2 + x) * (4 / 3 + x) ** (-2 / 3))
+    xs = np.linspace(0, 50, 200)
+    assert np.all(np.diff([dissolution_constant(x, M0, M26) for x in xs]) > 0)
+    assert SPHERE_RADIUS_PER_V == pytest.approx((3 / (4 * math.pi)) ** (2 / 3))
+
+
+def test_a_held_bubble_dissolves_more_slowly_than_a_free_one():
+    r, a = 20e-6, 40e-6
+    x = aspect_ratio(a, r)
+    assert x == pytest.approx(cylinder_length(a, r) / r) and x > 2.6
+    assert aspect_ratio(r * 0.9, r) == 0.0
+    free = dissolve_step(a * a, 0.0, 60.0, M0, M26)
+    held = dissolve_step(a * a, x, 60.0, M0, M26)
+    assert free < held < a * a
+
+
+def test_lifetime_bound_bounds_every_aspect_ratio():
+    a0 = np.array([0.0, 5e-6, 0.1e-3, 0.3e-3])
+    r_min = 10e-6
+    bound = lifetime_bound(a0, r_min, M0, M26)
+    assert bound[0] == 0.0 and bound[1] == pytest.approx(lifetime(5e-6, M0))
+    for a, b in zip(a0[2:], bound[2:]):
+        worst = dissolution_constant(aspect_ratio(a, r_min), M0, M26) * (4 / 3 * math.pi * a**3) ** (2 / 3)
+        assert b == pytest.approx(worst) and b > lifetime(a, M0)

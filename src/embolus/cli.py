@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import tomllib
 
@@ -75,7 +76,17 @@ SCENARIO_OPTIONS = [
     ("--start", "t_start", float, "S", "time of the first arrival, s (10)"),
     ("--dt", "dt", float, "S", "time step, s (1)"),
     ("--t-max", "t_max", float, "S", "stop at this time, s (run to washout)"),
+    ("--emboli", "emboli", str, "FILE.csv", "measured emboli: time_s and diameter_um or radius_mm (replaces the random shower)"),
+    ("--sizes", "sizes", str, "PRESET", "size preset: chung2015 (clinical log-normal, docs/clinical.md)"),
+    ("--pressure-trace", "pressure_trace", str, "FILE.csv", "inlet pressure record: time_s, pressure_mmhg (replaces --pressure)"),
+    ("--dissolution", "dissolution", str, "MODE", "sphere (the paper) or deformed (held bubbles dissolve as sausages)"),
+    ("--gas", "gas", str, "NAME", "gas preset: air or soluble20 (20 times more soluble, the paper's)"),
 ]
+FILE_FIELDS = ("emboli", "size_file", "pressure_trace")
+SIZE_KEYS = ("distribution", "r_min", "r_max", "radius", "median", "sigma", "size_file", "sizes", "r_mean")
+# a key given on the command line replaces these keys of a config file
+OVERRIDES = {"gas": ("solubility",), "solubility": ("gas",), "emboli": ("n_emboli",),
+             "pressure_trace": ("pulse_amplitude", "pulse_period"), "pulse_amplitude": ("pressure_trace",)}
 
 
 def add_scenario_options(p: argparse.ArgumentParser) -> None:
@@ -87,6 +98,10 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--radius", type=_number(float, "--radius"), metavar="MM", help="every embolus of this radius, mm")
     g.add_argument("--lognormal", nargs=2, type=_number(float, "--lognormal"), metavar=("MEDIAN_MM", "SIGMA"),
                    help="log-normal radii: median (mm) and sigma of log(radius)")
+    g.add_argument("--empirical", type=_number(str, "--empirical"), metavar="FILE.csv",
+                   help="radii resampled from measured sizes: a column diameter_um or radius_mm")
+    g.add_argument("--pulse", nargs=2, type=_number(float, "--pulse"), metavar=("AMPLITUDE_MMHG", "PERIOD_S"),
+                   help="pulsatile inlet pressure P + A sin(2 pi t / T); needs dt <= T / 4")
     g.add_argument("--thresholds", type=_thresholds, metavar="MIN,MIN,...", help="no-flow durations to report, min (10,60,120)")
 
 
@@ -105,20 +120,36 @@ def load_config(path) -> dict:
             check_name(key)
         except ValueError as exc:
             raise UsageError(f"--config = {path!r}: {exc}") from None
+    for key in FILE_FIELDS:  # relative to the config file's folder
+        if isinstance(values.get(key), str) and not os.path.isabs(values[key]):
+            values[key] = os.path.join(os.path.dirname(path), values[key])
     return values
 
 
 def scenario_from_args(args) -> Scenario:
     values = load_config(args.config) if args.config else {}
-    for _, field, *_ in SCENARIO_OPTIONS:
-        if getattr(args, field) is not None:
-            values[field] = getattr(args, field)
+    sizes = [flag for flag, given in (("--radius", args.radius), ("--lognormal", args.lognormal), ("--sizes", args.sizes),
+                                      ("--empirical", args.empirical)) if given is not None]
+    if len(sizes) > 1:
+        raise UsageError(f"{' and '.join(sizes)}: choose one size distribution")
+    if args.emboli is not None and (sizes or args.n_emboli is not None):
+        raise UsageError(f"--emboli and {(sizes or ['--n-emboli'])[0]}: the number and sizes of the emboli come from the file")
+    cli = {field: getattr(args, field) for _, field, *_ in SCENARIO_OPTIONS if getattr(args, field) is not None}
+    if args.pulse is not None:
+        cli.update(pulse_amplitude=args.pulse[0], pulse_period=args.pulse[1])
+    for key in cli:
+        for other in OVERRIDES.get(key, ()):
+            values.pop(other, None)
+    if sizes:
+        for key in SIZE_KEYS:
+            values.pop(key, None)
+    values.update(cli)
     if args.rigid:
         values["deformable"] = False
     if args.thresholds is not None:
         values["thresholds"] = args.thresholds
-    if args.radius is not None and args.lognormal is not None:
-        raise UsageError("--radius and --lognormal: choose one size distribution")
+    if args.empirical is not None:
+        values.update(distribution="empirical", size_file=args.empirical)
     if args.radius is not None:
         values.update(distribution="fixed", radius=args.radius)
     if args.lognormal is not None:
@@ -157,6 +188,10 @@ def progress_bar(total: int, quiet: bool, desc: str, unit: str):
 
 
 def describe_sizes(scenario: Scenario) -> str:
+    if scenario.emboli is not None:
+        return f"measured in {scenario.emboli}"
+    if scenario.distribution == "empirical":
+        return f"radius resampled from {scenario.size_file}"
     if scenario.distribution == "fixed":
         return f"radius {scenario.radius:g} mm"
     if scenario.distribution == "lognormal":
@@ -164,13 +199,23 @@ def describe_sizes(scenario: Scenario) -> str:
     return f"radius uniform on [{scenario.r_min:g}, {scenario.r_max:g}] mm"
 
 
+def describe_pressure(scenario: Scenario) -> str:
+    if scenario.pressure_trace is not None:
+        return f"P from {scenario.pressure_trace}"
+    if scenario.pulse_amplitude > 0.0:
+        return f"P = {scenario.pressure:g} + {scenario.pulse_amplitude:g} sin(2 pi t / {scenario.pulse_period:g} s) mmHg"
+    return f"P = {scenario.pressure:g} mmHg"
+
+
 def describe(scenario: Scenario) -> str:
     kind = "deformable bubbles" if scenario.deformable else "rigid spheres"
+    arrivals = "" if scenario.emboli is not None else f", {scenario.rate:g} /s from {scenario.t_start:g} s"
+    dissolution = ", deformed dissolution" if scenario.dissolution == "deformed" else ""
     return (
         f"{scenario.levels}-level tree ({2 ** (scenario.levels - 1)} end arterioles), root radius {scenario.root_radius:g} mm, "
-        f"P = {scenario.pressure:g} mmHg, P_cap = {scenario.capillary_pressure:g} mmHg\n"
-        f"{scenario.n_emboli} {kind}, {describe_sizes(scenario)}, {scenario.rate:g} /s from {scenario.t_start:g} s; "
-        f"A_g = {scenario.buoyancy:g}, m = {scenario.m:g} min/mm^2, K = {scenario.stiction:g} Pa"
+        f"{describe_pressure(scenario)}, P_cap = {scenario.capillary_pressure:g} mmHg\n"
+        f"{scenario.n_emboli} {kind}, {describe_sizes(scenario)}{arrivals}; "
+        f"A_g = {scenario.buoyancy:g}, m = {scenario.m:g} min/mm^2{dissolution}, K = {scenario.stiction:g} Pa"
     )
 
 
