@@ -80,6 +80,7 @@ SCENARIO_OPTIONS = [
     ("--sizes", "sizes", str, "PRESET", "size preset: chung2015 (clinical log-normal, docs/clinical.md)"),
     ("--pressure-trace", "pressure_trace", str, "FILE.csv", "inlet pressure record: time_s, pressure_mmhg (replaces --pressure)"),
     ("--dissolution", "dissolution", str, "MODE", "sphere (the paper) or deformed (held bubbles dissolve as sausages)"),
+    ("--m26", "m26", float, "MIN/MM2", "dissolution constant of air at aspect ratio 2.6, min/mm^2 (130.9; deformed only)"),
     ("--gas", "gas", str, "NAME", "gas preset: air or soluble20 (20 times more soluble, the paper's)"),
 ]
 FILE_FIELDS = ("emboli", "size_file", "pressure_trace")
