@@ -34,7 +34,7 @@ def test_emboli_file_gives_times_and_radii(tmp_path):
     assert load_emboli(path)[1].tolist() == [0.1]
 
 
-@pytest.mark.parametrize("text, line, column, what", [
+@pytest.mark.parametrize("field, text, line, column, what", [("emboli", *case) for case in [
     ("time_s,diameter\n1,2\n", 1, "diameter_um or radius_mm", "missing"),
     ("# c\ndiameter_um\n1\n", 2, "time_s", "missing"),
     ("time_s,diameter_um,radius_mm\n1,2,3\n", 1, "diameter_um or radius_mm", "both"),
@@ -45,13 +45,19 @@ def test_emboli_file_gives_times_and_radii(tmp_path):
     ("time_s,diameter_um\nnan,3\n", 2, "time_s", "finite"),
     ("time_s,diameter_um\n1,2\n3,\n", 3, "diameter_um", "empty"),
     ("time_s,diameter_um\n1,2\n5,2\n4,2\n", 4, "time_s", "4 after 5"),
-])
-def test_bad_emboli_files_name_the_line_and_column(tmp_path, text, line, column, what):
+]] + [("pressure_trace", *case) for case in [
+    ("time_s,pressure\n1,2\n", 1, "pressure_mmhg", "missing"),
+    ("time_s,pressure_mmhg\n0,50\n5,x\n", 3, "pressure_mmhg", "'x' is not a number"),
+    ("time_s,pressure_mmhg\n0,50\n5,0\n", 3, "pressure_mmhg", "must be above capillary_pressure = 0 mmHg"),
+    ("time_s,pressure_mmhg\n0,50\n5,60\n5,70\n", 4, "time_s", "strictly increasing"),
+]] + [("size_file", "diameter_um\n3\n-1\n", 3, "diameter_um", "must not be below 0")])
+def test_bad_files_name_the_line_and_column(tmp_path, field, text, line, column, what):
     path = write(tmp_path, text)
+    extra = {"distribution": "empirical"} if field == "size_file" else {}
     with pytest.raises(InvalidValue) as err:
-        embolus.Scenario(emboli=path)
+        embolus.Scenario(**{field: path}, **extra)
     message = str(err.value)
-    assert f"line {line}, column {column}:" in message and what in message and path in message
+    assert message.startswith(f"{field} = {path!r}: line {line}, column {column}:") and what in message
     assert "\n" not in message
 
 
@@ -156,19 +162,6 @@ def test_pressure_trace_is_interpolated_and_held_at_its_ends(tmp_path):
     path = write(tmp_path, "time_s,pressure_mmhg\n10,50\n20,100\n")
     p = inlet_pressure(embolus.Scenario(pressure_trace=path, dt=2.5), 12)
     assert p.tolist() == [50, 50, 50, 50, 50, 62.5, 75, 87.5, 100, 100, 100, 100]
-
-
-@pytest.mark.parametrize("text, line, column, what", [
-    ("time_s,pressure\n1,2\n", 1, "pressure_mmhg", "missing"),
-    ("time_s,pressure_mmhg\n0,50\n5,x\n", 3, "pressure_mmhg", "'x' is not a number"),
-    ("time_s,pressure_mmhg\n0,50\n5,0\n", 3, "pressure_mmhg", "must be above capillary_pressure = 0 mmHg"),
-    ("time_s,pressure_mmhg\n0,50\n5,60\n5,70\n", 4, "time_s", "strictly increasing"),
-])
-def test_bad_pressure_traces_name_the_line_and_column(tmp_path, text, line, column, what):
-    path = write(tmp_path, text)
-    with pytest.raises(InvalidValue) as err:
-        embolus.Scenario(pressure_trace=path)
-    assert f"line {line}, column {column}:" in str(err.value) and what in str(err.value)
 
 
 def test_pulse_is_a_sine_on_the_mean_pressure_and_validated():

@@ -44,13 +44,16 @@ SCENARIOS = [
 ]
 
 
-@pytest.mark.parametrize("params", SCENARIOS)
-def test_engine_equals_reference_on_small_trees(params):
-    scenario = embolus.Scenario(**params)
-    for seed in (1, 2):
+def assert_engine_equals_reference(scenario, seeds=(1, 2)):
+    for seed in seeds:
         fast = embolus.simulate(scenario, seed=seed, member=seed)
         assert_same(fast, simulate_reference(scenario, seed=seed, member=seed))
         check_invariants(fast)
+
+
+@pytest.mark.parametrize("params", SCENARIOS)
+def test_engine_equals_reference_on_small_trees(params):
+    assert_engine_equals_reference(embolus.Scenario(**params))
 
 
 @given(
@@ -180,11 +183,7 @@ def sizes_file(tmp_path):
 
 @pytest.mark.parametrize("index", range(9))
 def test_engine_equals_reference_with_pressure_changes_and_deformed_dissolution(index, step_trace, emboli_file, sizes_file):
-    scenario = embolus.Scenario(**time_varying_scenarios(step_trace, emboli_file, sizes_file)[index])
-    for seed in (1, 2):
-        fast = embolus.simulate(scenario, seed=seed, member=seed)
-        assert_same(fast, simulate_reference(scenario, seed=seed, member=seed))
-        check_invariants(fast)
+    assert_engine_equals_reference(embolus.Scenario(**time_varying_scenarios(step_trace, emboli_file, sizes_file)[index]))
 
 
 @given(
