@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -64,6 +65,9 @@ class Tree:
     radius:      float64, m.
     length:      float64, m.
     viscosity:   Pa s.
+    ids:         int64, each vessel's id in the file it came from (None: its index).
+    start_mm, end_mm: float64 (n, 3), each vessel's end points in mm, as in its file (None: no
+                 geometry; it only sets directions for buoyancy, and drawings).
     """
 
     parent: np.ndarray
@@ -71,6 +75,9 @@ class Tree:
     radius: np.ndarray
     length: np.ndarray
     viscosity: float = BLOOD_VISCOSITY
+    ids: np.ndarray | None = None
+    start_mm: np.ndarray | None = None
+    end_mm: np.ndarray | None = None
     resistance: np.ndarray = field(init=False, repr=False)
     n_terminals_below: np.ndarray = field(init=False, repr=False)
     terminals: np.ndarray = field(init=False, repr=False)
@@ -82,6 +89,10 @@ class Tree:
             expected = n + 1 if name == "child_start" else n
             if getattr(self, name).shape != (expected,):
                 raise InvalidValue(f"tree array {name} has shape {getattr(self, name).shape}, expected ({expected},)")
+        for name, expected in (("ids", (n,)), ("start_mm", (n, 3)), ("end_mm", (n, 3))):
+            value = getattr(self, name)
+            if value is not None and value.shape != expected:
+                raise InvalidValue(f"tree array {name} has shape {value.shape}, expected {expected}")
         set_ = object.__setattr__
         set_(self, "resistance", poiseuille_resistance(self.radius, self.length, self.viscosity))
         below, terminals, depth = _structure(self.child_start)
@@ -103,15 +114,44 @@ class Tree:
     def is_terminal(self) -> np.ndarray:
         return self.child_start[1:] == self.child_start[:-1]
 
+    @property
+    def has_geometry(self) -> bool:
+        return self.start_mm is not None and self.end_mm is not None
+
+    def vessel_ids(self) -> np.ndarray:
+        """Each vessel's id: from its file, else its index."""
+        return np.arange(self.n_vessels, dtype=np.int64) if self.ids is None else self.ids
+
+    def directions(self) -> np.ndarray | None:
+        """Unit vector from each vessel's start to its end, (n, 3); None without geometry."""
+        if not self.has_geometry:
+            return None
+        d = self.end_mm - self.start_mm
+        return d / np.linalg.norm(d, axis=1)[:, None]
+
+    @classmethod
+    def from_file(cls, path, viscosity=BLOOD_VISCOSITY) -> "Tree":
+        """Read a tree file (CSV, or JSON by the suffix .json); see docs/trees.md."""
+        from .treefile import read_tree
+
+        return read_tree(path, viscosity)
+
+    def to_file(self, path) -> Path:
+        """Write the tree as CSV, or JSON when ``path`` ends in .json; see docs/trees.md."""
+        from .treefile import write_tree
+
+        return write_tree(self, path)
+
     def depth(self) -> np.ndarray:
         """Depth of every vessel (root 0)."""
         return _depths(self.parent)
 
     @classmethod
-    def from_parents(cls, parent, radius, length, viscosity=BLOOD_VISCOSITY) -> "Tree":
+    def from_parents(cls, parent, radius, length, viscosity=BLOOD_VISCOSITY, *, ids=None, start_mm=None, end_mm=None) -> "Tree":
         """Build a tree from any parent array (-1 marks the root); reorders into breadth-first order.
 
-        Returns the tree; ``tree.order`` is not kept: use :func:`breadth_first_order` to map ids.
+        ``ids`` (one per vessel) and the end points ``start_mm``/``end_mm`` (n, 3) are reordered
+        with the vessels; use :func:`breadth_first_order` to map indices otherwise.
         """
         parent = np.asarray(parent, dtype=np.int64)
         order = breadth_first_order(parent)
@@ -129,6 +169,7 @@ class Tree:
             np.asarray(radius, dtype=np.float64)[order],
             np.asarray(length, dtype=np.float64)[order],
             viscosity,
+            *(None if a is None else np.asarray(a, dtype=dt)[order] for a, dt in ((ids, np.int64), (start_mm, np.float64), (end_mm, np.float64))),
         )
 
 
