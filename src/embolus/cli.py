@@ -56,6 +56,16 @@ def _thresholds(text):
     return values
 
 
+def _up(text):
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(map(math.isfinite, values)):
+        raise argparse.ArgumentTypeError(f"--up = {text!r}: must be three numbers x,y,z, e.g. 0,0,1")
+    return values
+
+
 # flag, Scenario field, type, metavar, help
 SCENARIO_OPTIONS = [
     ("--levels", "levels", int, "N", "levels of the symmetric tree (18)"),
@@ -88,6 +98,8 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--lognormal", nargs=2, type=_number(float, "--lognormal"), metavar=("MEDIAN_MM", "SIGMA"),
                    help="log-normal radii: median (mm) and sigma of log(radius)")
     g.add_argument("--thresholds", type=_thresholds, metavar="MIN,MIN,...", help="no-flow durations to report, min (10,60,120)")
+    g.add_argument("--tree", metavar="FILE", help="vessel tree file (CSV or .json, docs/trees.md) instead of the symmetric tree")
+    g.add_argument("--up", type=_up, metavar="X,Y,Z", help="direction of 'up' for buoyancy on a tree with end points (0,0,1)")
 
 
 def load_config(path) -> dict:
@@ -117,6 +129,9 @@ def scenario_from_args(args) -> Scenario:
         values["deformable"] = False
     if args.thresholds is not None:
         values["thresholds"] = args.thresholds
+    for field in ("tree", "up"):
+        if getattr(args, field) is not None:
+            values[field] = getattr(args, field)
     if args.radius is not None and args.lognormal is not None:
         raise UsageError("--radius and --lognormal: choose one size distribution")
     if args.radius is not None:
@@ -144,6 +159,9 @@ def build_parser() -> Parser:
     out.add_argument("--output", metavar="FILE.csv|FILE.nc", help="write the time series (CSV) or everything (NetCDF)")
     out.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     run.set_defaults(handler=cmd_run)
+    from .cli_trees import register
+
+    register(sub)
     return parser
 
 
@@ -166,8 +184,14 @@ def describe_sizes(scenario: Scenario) -> str:
 
 def describe(scenario: Scenario) -> str:
     kind = "deformable bubbles" if scenario.deformable else "rigid spheres"
-    return (
-        f"{scenario.levels}-level tree ({2 ** (scenario.levels - 1)} end arterioles), root radius {scenario.root_radius:g} mm, "
+    if scenario.tree is not None:
+        from .simulate import tree_for
+
+        t = tree_for(scenario)
+        what = f"tree {scenario.tree} ({t.n_vessels} vessels, {t.n_terminals} end arterioles), root radius {t.radius[0] * 1e3:g} mm, "
+    else:
+        what = f"{scenario.levels}-level tree ({2 ** (scenario.levels - 1)} end arterioles), root radius {scenario.root_radius:g} mm, "
+    return what + (
         f"P = {scenario.pressure:g} mmHg, P_cap = {scenario.capillary_pressure:g} mmHg\n"
         f"{scenario.n_emboli} {kind}, {describe_sizes(scenario)}, {scenario.rate:g} /s from {scenario.t_start:g} s; "
         f"A_g = {scenario.buoyancy:g}, m = {scenario.m:g} min/mm^2, K = {scenario.stiction:g} Pa"

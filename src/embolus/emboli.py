@@ -58,12 +58,16 @@ def radii(scenario, rng: np.random.Generator) -> np.ndarray:
     return scenario.median * np.exp(scenario.sigma * rng.standard_normal(n))
 
 
-def routing_weights(child_start: np.ndarray, buoyancy: float, rng: np.random.Generator) -> np.ndarray:
+def routing_weights(child_start: np.ndarray, buoyancy: float, rng: np.random.Generator, directions=None, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """Each vessel's routing weight as a child (MODEL.md section 4).
 
     At each bifurcation, in vessel order, theta ~ U[0, pi) gives the first child
     w_A = (1 + A_g cos theta) / 2 and the second 1 - w_A; k children other than two share 1/k.
+    With ``directions`` (each vessel's unit direction, (n, 3)) the geometry replaces theta:
+    see :func:`geometric_weights`.
     """
+    if directions is not None:
+        return geometric_weights(child_start, buoyancy, directions, up)
     counts = np.diff(child_start)
     n = counts.shape[0]
     w = np.ones(n)
@@ -83,6 +87,25 @@ def routing_weights(child_start: np.ndarray, buoyancy: float, rng: np.random.Gen
             w_a, w_b = bifurcation_weights(rng.uniform(0.0, math.pi, bif.shape[0]), buoyancy)
             w[bif] = w_a
             w[bif + 1] = w_b
+    return w
+
+
+def geometric_weights(child_start: np.ndarray, buoyancy: float, directions: np.ndarray, up) -> np.ndarray:
+    """w_c = (1 + A_g u . d_c) / sum over the siblings of (1 + A_g u . d), u the unit vector ``up``.
+
+    Siblings whose raw weights are all zero (every one pointing straight down at A_g = 1)
+    share 1/k. With two children for which u . d_B = -u . d_A this is the paper's
+    w_A = (1 + A_g cos theta) / 2, theta the angle between child A and u (docs/trees.md).
+    """
+    counts = np.diff(child_start)
+    n = counts.shape[0]
+    u = np.asarray(up, dtype=np.float64)
+    raw = np.maximum(1.0 + buoyancy * (directions @ (u / np.linalg.norm(u))), 0.0)
+    parent = np.repeat(np.arange(n), counts)
+    total = np.bincount(parent, weights=raw[1:], minlength=n)[parent]
+    w = np.ones(n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w[1:] = np.where(total > 0.0, raw[1:] / total, 1.0 / counts[parent])
     return w
 
 

@@ -30,7 +30,8 @@ def longest_and_total(no_flow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return longest, no_flow.sum(axis=0).astype(np.int64)
 
 
-def run(tree, prep: Prepared, *, p_in, p_cap, stiction, deformable, dt) -> engine.EngineOutput:
+def run(tree, prep: Prepared, *, p_in, p_cap, stiction, deformable, dt, vessel_rows=None) -> engine.EngineOutput:
+    """The reference run; with a list ``vessel_rows``, appends every vessel's no-flow flags each step."""
     levels = levels_of(tree)
     hold = np.zeros(tree.n_vessels, dtype=np.int64)
     sol = solve(tree, hold > 0, p_in, p_cap, levels)
@@ -113,6 +114,8 @@ def run(tree, prep: Prepared, *, p_in, p_cap, stiction, deformable, dt) -> engin
         helds.append(sum(s == "held" for s in status))
         in_trees.append(in_tree)
         rows.append(terminal_no_flow)
+        if vessel_rows is not None:
+            vessel_rows.append(~(sol.flow > 0.0))
         if arrived == m and in_tree == 0:
             break
     censored = not (arrived == m and in_trees[-1] == 0)

@@ -108,6 +108,21 @@ def summarise(fraction, held, dt, arrival, longest_s, thresholds, entered, exite
     }
 
 
+def blockage_variables(intervals) -> dict:
+    """The run's blockages, one per (vessel, first step, end step): time = step x dt."""
+    iv = np.asarray(intervals, dtype=np.int64).reshape(-1, 3)
+    return {
+        "blockage_vessel": ("blockage", iv[:, 0], {"long_name": "vessel blocked (index in breadth-first order)", "units": "1"}),
+        "blockage_start": ("blockage", iv[:, 1], {"long_name": "first recorded step of the blockage", "units": "step"}),
+        "blockage_end": ("blockage", iv[:, 2], {"long_name": "first recorded step after the blockage", "units": "step"}),
+    }
+
+
+def intervals_of(ds: xr.Dataset) -> np.ndarray:
+    """The (vessel, first step, end step) array stored by :func:`blockage_variables`."""
+    return np.column_stack([ds[f"blockage_{x}"].values.astype(np.int64) for x in ("vessel", "start", "end")]).reshape(-1, 3)
+
+
 class RunResult:
     """One run: the time series and per-terminal outputs as an xarray Dataset, and a summary.
 
@@ -139,6 +154,7 @@ class RunResult:
                 "in_tree": ("time", out.in_tree, {"long_name": "emboli in the tree", "units": "1"}),
                 "longest_no_flow": ("terminal", longest_s, {"long_name": "longest no-flow interval of each terminal", "units": "s"}),
                 "total_no_flow": ("terminal", total_s, {"long_name": "total no-flow time of each terminal", "units": "s"}),
+                **blockage_variables(out.intervals),
             },
             coords={"time": ("time", time, {"units": "s"}), "terminal": np.arange(longest_s.shape[0])},
             attrs={**provenance(scenario, seed, member, version), "summary": json.dumps(summary)},

@@ -21,6 +21,9 @@ class Scenario:
         gamma: bifurcation exponent (Murray's law: 3).
         length_ratio: vessel length over radius, lambda.
         viscosity: blood viscosity, Pa s.
+        tree: path of a tree file (docs/trees.md) to use instead of the symmetric tree;
+            then levels, root_radius, gamma and length_ratio are unused.
+        up: the direction "up" for buoyancy on a tree file with end points (default +z).
     Blood:
         pressure: inlet pressure P at the root, mmHg.
         capillary_pressure: pressure of the capillary bed P_cap, mmHg.
@@ -67,6 +70,8 @@ class Scenario:
     dt: float = 1.0
     t_max: float | None = None
     thresholds: tuple = field(default=(10.0, 60.0, 120.0))
+    tree: str | None = None
+    up: tuple = (0.0, 0.0, 1.0)
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -118,6 +123,30 @@ class Scenario:
         if not thresholds:
             raise InvalidValue("thresholds = (): must name at least one duration in min")
         set_(self, "thresholds", tuple(check_real("thresholds", x, 0.0, strict_low=True) for x in thresholds))
+        self._check_tree()
+
+    def _check_tree(self):
+        import os
+
+        from .treefile import load_cached
+
+        set_ = object.__setattr__
+        try:
+            up = tuple(check_real("up", x) for x in self.up)
+        except TypeError:
+            raise InvalidType(f"up = {self.up!r}: must be three numbers x, y, z") from None
+        if len(up) != 3 or not any(up):
+            raise InvalidValue(f"up = {self.up!r}: must be three numbers x, y, z, not all zero")
+        set_(self, "up", up)
+        if self.tree is None:
+            return
+        if not isinstance(self.tree, (str, os.PathLike)):
+            raise InvalidType(f"tree = {self.tree!r}: must be the path of a tree file")
+        set_(self, "tree", os.fspath(self.tree))
+        try:
+            load_cached(self.tree, self.viscosity)
+        except ValueError as exc:
+            raise InvalidValue(f"tree = {self.tree!r}: {exc}") from None
 
     # derived quantities
     @property
@@ -127,6 +156,10 @@ class Scenario:
 
     @property
     def n_vessels(self) -> int:
+        if self.tree is not None:
+            from .treefile import load_cached
+
+            return load_cached(self.tree, self.viscosity).n_vessels
         return 2**self.levels - 1
 
     def replace(self, **changes) -> "Scenario":

@@ -24,7 +24,11 @@ def _cached_tree(levels, root_radius, gamma, length_ratio, viscosity) -> Tree:
 
 
 def tree_for(scenario: Scenario) -> Tree:
-    """The paper's symmetric tree for the scenario (cached)."""
+    """The scenario's tree: its tree file, or the paper's symmetric tree (cached)."""
+    if scenario.tree is not None:
+        from .treefile import load_cached
+
+        return load_cached(scenario.tree, scenario.viscosity)
     return _cached_tree(scenario.levels, scenario.root_radius, scenario.gamma, scenario.length_ratio, scenario.viscosity)
 
 
@@ -46,7 +50,7 @@ class Prepared:
         self.arrival = emb.arrival
         self.a0 = emb.radius_mm * MM
         self.life = lifetime(self.a0, m_to_si(scenario.m))
-        self.weight = routing_weights(tree.child_start, scenario.buoyancy, rngs["angle"])
+        self.weight = routing_weights(tree.child_start, scenario.buoyancy, rngs["angle"], tree.directions(), scenario.up)
         self.route_rng = rngs["route"]
         self.max_steps = max_steps(scenario, self.arrival, self.life)
 
