@@ -111,7 +111,7 @@ def _whole(col: pd.Series, name: str, rows: _Rows, allow_empty: bool) -> tuple[n
 
 
 def _read_csv(path) -> tuple[dict, _Rows]:
-    check_memory(_count_lines(path), f"tree file {str(path)!r}")
+    check_memory(max(_count_lines(path) - 1, 0), f"tree file {str(path)!r}")
     try:
         header = pd.read_csv(path, nrows=0).columns
     except pd.errors.EmptyDataError:

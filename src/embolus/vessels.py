@@ -114,11 +114,12 @@ def vessel_outputs(tree, intervals: np.ndarray, dt: float) -> dict[str, np.ndarr
 
 
 def h_tree_layout(tree) -> tuple[np.ndarray, np.ndarray]:
-    """End points (n, 3) of a 2-D drawing of any tree, z = 0, root from (0, 0) up to (0, 1).
+    """End points (n, 3) of a 2-D drawing of any tree, z = 0, the root ending at the origin.
 
-    An H-tree: a vessel at depth d has length 2^(-d/2); two children leave the parent's end at
-    right angles to it, one each way; k children fan out evenly over the half-plane ahead of
-    it (a single child goes straight on, a third child of a trifurcation too).
+    An H-tree: a vessel at depth d > 0 has length 2^(-d/2); two children leave the parent's end
+    at right angles to it, one each way; k children fan out evenly over the half-plane ahead of
+    it (a single child goes straight on, a third child of a trifurcation too). The root is
+    drawn short (0.15, from below) so that it crosses no other vessel.
     """
     n = tree.n_vessels
     counts = np.diff(tree.child_start)
@@ -126,7 +127,7 @@ def h_tree_layout(tree) -> tuple[np.ndarray, np.ndarray]:
     start = np.zeros((n, 3))
     end = np.zeros((n, 3))
     angle[0] = math.pi / 2
-    end[0, 1] = 1.0
+    start[0, 1] = -0.15
     for d, idx in enumerate(levels_of(tree)):
         if d == 0:
             continue

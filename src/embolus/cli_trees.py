@@ -1,0 +1,145 @@
+"""Commands for vessel trees: ``embolus make-tree``, ``embolus export-vtk`` and ``embolus plot-tree``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def _cli():
+    from . import cli
+
+    return cli
+
+
+def register(sub) -> None:
+    """Add the tree commands to the subparsers of :func:`embolus.cli.build_parser`."""
+    cli = _cli()
+    num = cli._number
+
+    make = sub.add_parser("make-tree", help="write the symmetric tree, or a generated asymmetric one, as a tree file",
+                          description="Write a tree file (docs/trees.md): the paper's symmetric tree, or with "
+                                      "--asymmetry an asymmetric tree that keeps Murray's law.")
+    make.add_argument("--out", required=True, metavar="FILE.csv|FILE.json", help="the tree file to write")
+    make.add_argument("--levels", type=num(int, "--levels"), default=18, metavar="N", help="levels of the symmetric tree (18)")
+    make.add_argument("--root-radius", type=num(float, "--root-radius"), default=0.5, metavar="MM", help="root radius, mm (0.5)")
+    make.add_argument("--gamma", type=num(float, "--gamma"), default=3.0, metavar="G", help="bifurcation exponent of the symmetric tree (3)")
+    make.add_argument("--length-ratio", type=num(float, "--length-ratio"), default=10.0, metavar="L", help="vessel length over radius (10)")
+    make.add_argument("--asymmetry", type=num(float, "--asymmetry"), metavar="RATIO",
+                      help="radius ratio of the smaller to the larger child, in (0, 1]: an asymmetric tree")
+    make.add_argument("--spread", type=num(float, "--spread"), default=0.0, metavar="S",
+                      help="draw each ratio uniform on [RATIO - S, RATIO] (0)")
+    make.add_argument("--terminal-radius", type=num(float, "--terminal-radius"), metavar="MM",
+                      help="grow until terminals are this narrow, mm (the paper's 0.00984)")
+    make.add_argument("--seed", type=num(int, "--seed"), default=0, metavar="N", help="seed of the random ratios (0)")
+    make.set_defaults(handler=cmd_make_tree)
+
+    vtk = sub.add_parser("export-vtk", help="a run's per-vessel outputs on its tree, as VTK PolyData for ParaView",
+                         description="Write a run's tree as VTK PolyData (.vtp): one line per vessel, with its radius "
+                                     "and its held time, longest and total no-flow time and number of blockages.")
+    vtk.add_argument("run", metavar="RUN.nc", help="a run saved with embolus run --output RUN.nc")
+    vtk.add_argument("--tree", metavar="FILE", help="the run's tree file (default: the tree recorded in RUN.nc)")
+    vtk.add_argument("--out", required=True, metavar="FILE.vtp", help="the VTK file to write")
+    vtk.set_defaults(handler=cmd_export_vtk)
+
+    from .tree_plot import COLORS, PROJECTIONS
+
+    plot = sub.add_parser("plot-tree", help="draw a tree in 2-D, coloured by a run's per-vessel output",
+                          description="Draw a tree with matplotlib, each vessel coloured by one output of a run.")
+    plot.add_argument("run", nargs="?", metavar="RUN.nc", help="a run saved with --output RUN.nc (optional for radius, depth)")
+    plot.add_argument("--tree", metavar="FILE", help="the tree file (default: the tree recorded in RUN.nc)")
+    plot.add_argument("--color", default=None, choices=tuple(COLORS), metavar="NAME",
+                      help=f"what colours the vessels: {', '.join(COLORS)} (longest_no_flow with a run, else radius)")
+    plot.add_argument("--projection", default="xz", choices=tuple(PROJECTIONS), help="plane for a tree with end points (xz)")
+    plot.add_argument("--cmap", default="viridis", choices=("viridis", "cividis", "magma", "inferno", "plasma"),
+                      help="colour-blind-safe colour map (viridis)")
+    plot.add_argument("--out", required=True, metavar="FILE.png|FILE.pdf|FILE.svg", help="the figure to write")
+    plot.set_defaults(handler=cmd_plot_tree)
+
+
+def load_run(run_path, tree_path=None):
+    """The run's scenario, its tree (``tree_path`` or the one recorded) and its per-vessel outputs."""
+    import xarray as xr
+
+    from .results import intervals_of
+    from .scenario import Scenario
+    from .simulate import tree_for
+    from .vessels import vessel_outputs
+
+    UsageError = _cli().UsageError
+    if not Path(run_path).is_file():
+        raise UsageError(f"RUN.nc = {str(run_path)!r}: no such file")
+    try:
+        ds = xr.load_dataset(run_path)
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"RUN.nc = {str(run_path)!r}: not a NetCDF file of embolus ({str(exc).splitlines()[0]})") from None
+    if "scenario" not in ds.attrs or "blockage_vessel" not in ds:
+        raise UsageError(f"RUN.nc = {str(run_path)!r}: has no per-vessel blockage records; save it again with embolus run --output")
+    params = json.loads(ds.attrs["scenario"])
+    if tree_path is not None:
+        params["tree"] = tree_path
+    try:
+        scenario = Scenario.from_dict(params)
+    except ValueError as exc:
+        hint = "; give the tree with --tree FILE" if tree_path is None and params.get("tree") else ""
+        raise UsageError(f"{exc}{hint}") from None
+    tree = tree_for(scenario)
+    intervals = intervals_of(ds)
+    if ds.sizes["terminal"] != tree.n_terminals or (intervals.shape[0] and intervals[:, 0].max() >= tree.n_vessels):
+        what = repr(tree_path) if tree_path else "the recorded tree"
+        raise UsageError(f"--tree = {what}: has {tree.n_terminals} terminals, but {str(run_path)!r} was run on a tree with "
+                         f"{ds.sizes['terminal']}")
+    return scenario, tree, vessel_outputs(tree, intervals, scenario.dt)
+
+
+def cmd_make_tree(args) -> int:
+    from .results import check_output_path
+    from .tree import symmetric_tree
+    from .treefile import SUFFIXES
+    from .treegen import TERMINAL_RADIUS_MM, asymmetric_tree
+
+    check_output_path(args.out, SUFFIXES)
+    if args.asymmetry is None:
+        for flag, value in (("--spread", args.spread), ("--terminal-radius", args.terminal_radius)):
+            if value not in (None, 0.0):
+                raise _cli().UsageError(f"{flag} = {value:g}: only used with --asymmetry")
+        tree = symmetric_tree(args.levels, args.root_radius, args.gamma, args.length_ratio)
+    else:
+        tree = asymmetric_tree(
+            args.asymmetry, spread=args.spread, root_radius_mm=args.root_radius,
+            terminal_radius_mm=TERMINAL_RADIUS_MM if args.terminal_radius is None else args.terminal_radius,
+            length_ratio=args.length_ratio, seed=args.seed,
+        )
+    tree.to_file(args.out)
+    print(f"wrote {args.out}: {tree.n_vessels} vessels, {tree.n_terminals} terminals, depth {tree.max_depth}")
+    return 0
+
+
+def cmd_export_vtk(args) -> int:
+    from .results import check_output_path
+    from .vtk_export import export_vtk
+
+    check_output_path(args.out, (".vtp",))
+    _, tree, outputs = load_run(args.run, args.tree)
+    export_vtk(tree, args.out, outputs)
+    print(f"wrote {args.out}: {tree.n_vessels} vessels")
+    return 0
+
+
+def cmd_plot_tree(args) -> int:
+    from .results import check_output_path
+    from .tree import Tree
+    from .tree_plot import SUFFIXES, plot_tree
+
+    check_output_path(args.out, SUFFIXES)
+    outputs = None
+    if args.run is not None:
+        _, tree, outputs = load_run(args.run, args.tree)
+    elif args.tree is not None:
+        tree = Tree.from_file(args.tree)
+    else:
+        raise _cli().UsageError("plot-tree: give RUN.nc, or --tree FILE")
+    color = args.color or ("longest_no_flow" if outputs is not None else "radius")
+    plot_tree(tree, args.out, outputs, color=color, projection=args.projection, cmap=args.cmap)
+    print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,66 @@
+"""Generated asymmetric trees that keep Murray's law (docs/trees.md).
+
+Every vessel of radius r wider than the terminal radius splits into two children whose
+radii keep Murray's law, r_1^3 + r_2^3 = r^3, in the ratio r_2 / r_1 = alpha (0 < alpha <= 1):
+r_1 = r (1 + alpha^3)^(-1/3) and r_2 = alpha r_1. alpha is fixed, or drawn uniform on
+[ratio - spread, ratio] at each bifurcation. Lengths are length_ratio times the radius. With
+alpha = 1 and the terminal radius of the symmetric tree's last level this is the symmetric tree.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .tree import BLOOD_VISCOSITY, Tree, check_memory
+from .units import MM
+from .validation import InvalidValue, check_int, check_real
+
+#: The paper's terminal arterioles: 0.5 mm x 2^(-17/3).
+TERMINAL_RADIUS_MM = 0.5 * 2.0 ** (-17 / 3)
+
+
+def asymmetric_tree(
+    ratio: float = 0.8,
+    *,
+    spread: float = 0.0,
+    root_radius_mm: float = 0.5,
+    terminal_radius_mm: float = TERMINAL_RADIUS_MM,
+    length_ratio: float = 10.0,
+    seed: int | None = 0,
+    viscosity: float = BLOOD_VISCOSITY,
+) -> Tree:
+    """A bifurcating tree grown from the root until every terminal is no wider than the terminal radius.
+
+    A vessel branches while its radius exceeds ``terminal_radius_mm`` (mm, with a relative
+    tolerance of 1e-9); its larger child comes first. ``seed`` seeds the ratios when
+    ``spread`` > 0.
+    """
+    ratio = check_real("ratio", ratio, 0.0, 1.0, strict_low=True)
+    spread = check_real("spread", spread, 0.0, ratio, strict_high=True)
+    root_radius_mm = check_real("root_radius_mm", root_radius_mm, 0.0, strict_low=True)
+    terminal_radius_mm = check_real("terminal_radius_mm", terminal_radius_mm, 0.0, root_radius_mm, strict_low=True)
+    length_ratio = check_real("length_ratio", length_ratio, 0.0, strict_low=True)
+    rng = np.random.default_rng(None if seed is None else check_int("seed", seed, 0))
+    limit = terminal_radius_mm * (1.0 + 1e-9)
+    radii = [np.array([root_radius_mm])]
+    parents = [np.array([-1])]
+    n = 1
+    frontier = radii[0]
+    first = 0
+    while True:
+        split = np.flatnonzero(frontier > limit)
+        if split.shape[0] == 0:
+            break
+        check_memory(n + 2 * split.shape[0], "the asymmetric tree")
+        alpha = ratio - spread * rng.random(split.shape[0]) if spread > 0 else np.full(split.shape[0], ratio)
+        big = frontier[split] * (1.0 + alpha**3) ** (-1.0 / 3.0)
+        kids = np.column_stack([big, alpha * big]).ravel()
+        parents.append(np.repeat(first + split, 2))
+        radii.append(kids)
+        first = n
+        n += kids.shape[0]
+        frontier = kids
+    if n >= 2**31 - 1:
+        raise InvalidValue(f"the asymmetric tree has {n} vessels; at most 2^31 - 2 fit")
+    radius_mm = np.concatenate(radii)
+    return Tree.from_parents(np.concatenate(parents), radius_mm * MM, length_ratio * radius_mm * MM, viscosity)

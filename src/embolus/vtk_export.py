@@ -1,0 +1,64 @@
+"""A run's per-vessel outputs on its tree as VTK PolyData (.vtp) for ParaView, through pyvista.
+
+Each vessel is a line of two points of its own: from its file's end points (mm), or from the
+2-D H-tree layout of :func:`embolus.vessels.h_tree_layout` for a tree without geometry.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .results import atomic_path, check_output_path
+from .units import MM
+from .validation import InvalidValue
+from .vessels import end_points
+
+UNITS = {"held_time": "s", "longest_no_flow": "s", "total_no_flow": "s", "blockages": ""}
+
+
+def cell_name(name: str) -> str:
+    """Name of an output in the VTK cell data: its unit appended, e.g. longest_no_flow_s."""
+    return f"{name}_{UNITS[name]}" if UNITS[name] else name
+
+
+def tree_polydata(tree, outputs: dict | None = None):
+    """The tree as a ``pyvista.PolyData``: radius as point data, ids, geometry and outputs as cell data."""
+    try:
+        import pyvista
+    except ImportError:
+        raise InvalidValue("VTK export needs pyvista: pip install 'embolus[vtk]'") from None
+    n = tree.n_vessels
+    start, end, own = end_points(tree)
+    points = np.empty((2 * n, 3))
+    points[0::2], points[1::2] = start, end
+    lines = np.column_stack([np.full(n, 2), np.arange(0, 2 * n, 2), np.arange(1, 2 * n, 2)]).ravel()
+    mesh = pyvista.PolyData(points, lines=lines)
+    mesh.point_data["radius_mm"] = np.repeat(tree.radius / MM, 2)
+    mesh.cell_data["vessel_id"] = tree.vessel_ids()
+    mesh.cell_data["radius_mm"] = tree.radius / MM
+    mesh.cell_data["length_mm"] = tree.length / MM
+    mesh.cell_data["depth"] = tree.depth()
+    mesh.cell_data["terminal"] = tree.is_terminal().astype(np.int8)
+    for name, values in (outputs or {}).items():
+        mesh.cell_data[cell_name(name)] = values
+    mesh.field_data["coordinates"] = ["end points from the tree file, mm" if own else "2-D H-tree layout, arbitrary units"]
+    return mesh
+
+
+def export_vtk(tree, path, outputs: dict | None = None) -> Path:
+    """Write ``tree`` (and the per-vessel ``outputs`` of :func:`embolus.vessels.vessel_outputs`) to a .vtp file."""
+    path = check_output_path(path, (".vtp",))
+    mesh = tree_polydata(tree, outputs)
+    with atomic_path(path) as tmp:
+        named = f"{tmp}.vtp"  # pyvista chooses the writer by the suffix
+        try:
+            mesh.save(named)
+            os.replace(named, tmp)
+        finally:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(named)
+    return path

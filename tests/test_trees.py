@@ -1,0 +1,280 @@
+import json
+
+import numpy as np
+import pytest
+
+import embolus
+from embolus.cli import main
+from embolus.emboli import geometric_weights, routing_weights
+from embolus.flow import solve
+from embolus.physics import bifurcation_weights
+from embolus.reference import simulate_reference
+from embolus.tree import BLOOD_VISCOSITY, Tree, symmetric_tree
+from embolus.treefile import TreeFileError
+from embolus.treegen import TERMINAL_RADIUS_MM, asymmetric_tree
+from embolus.units import MM, mmhg_to_pa
+from embolus.validation import InvalidValue
+
+from .conftest import random_tree
+from .test_engine import assert_same, check_invariants
+
+HEADER = "id,parent,radius_mm,length_mm\n"
+
+
+def geometric_tree(seed, n, max_children=3):
+    """A random tree with ids that are not indices and random end points."""
+    t = random_tree(seed, n, max_children)
+    rng = np.random.default_rng(seed + 1)
+    start = rng.normal(size=(n, 3)) * 3
+    end = start + rng.normal(size=(n, 3))
+    return Tree(t.parent, t.child_start, t.radius, t.length, ids=rng.permutation(10 * n)[:n] + 7, start_mm=start, end_mm=end)
+
+
+def same_tree(a, b):
+    assert np.array_equal(a.vessel_ids(), b.vessel_ids())
+    for name in ("parent", "child_start", "radius", "length", "resistance", "start_mm", "end_mm"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None and y is None) or np.array_equal(x, y), name
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".json"])
+def test_round_trip_is_exact(tmp_path, suffix):
+    for seed in range(5):
+        tree = geometric_tree(seed, 60)
+        again = Tree.from_file(tree.to_file(tmp_path / f"t{seed}{suffix}"))
+        same_tree(tree, again)
+        same_tree(again, Tree.from_file(again.to_file(tmp_path / f"u{seed}{suffix}")))
+
+
+def test_round_trip_of_values_no_millimetre_double_reaches(tmp_path):
+    # 2 % of doubles in m are not fl(x * 1e-3) for any double x in mm; the format still keeps them
+    r = np.random.default_rng(0).uniform(1e-6, 1e-3, 2000)
+    x = r / MM
+    unreachable = ~((x * MM == r) | (np.nextafter(x, 0) * MM == r) | (np.nextafter(x, 1) * MM == r))
+    assert unreachable.any()
+    parent = np.concatenate(([-1], np.zeros(1999, dtype=int)))
+    tree = Tree.from_parents(parent, r, 10 * r)
+    same_tree(tree, Tree.from_file(tree.to_file(tmp_path / "t.csv")))
+
+
+def test_symmetric_tree_saved_and_loaded_gives_bit_identical_runs(tmp_path):
+    base = embolus.Scenario(levels=8, root_radius=0.1, n_emboli=60, r_max=0.15, solubility=4.0)
+    path = tmp_path / "sym.csv"
+    symmetric_tree(8, 0.1).to_file(path)
+    from_file = base.replace(tree=str(path), levels=3)  # levels is unused with a tree file
+    for seed in (1, 2):
+        a, b = embolus.simulate(base, seed=seed), embolus.simulate(from_file, seed=seed)
+        assert_same(a, b)
+        assert a.summary["peak_blocked_fraction"] > 0
+
+
+def test_example_file_loads_with_its_trifurcation():
+    tree = Tree.from_file("examples/tree.csv")
+    assert tree.n_vessels == 10 and tree.n_terminals == 6
+    assert sorted(np.diff(tree.child_start)[np.diff(tree.child_start) > 0]) == [2, 2, 2, 3]
+    assert tree.has_geometry and tree.ids[0] == 1
+
+
+BAD = {
+    "two roots": (HEADER + "1,,0.1,1\n2,,0.1,1\n3,1,0.1,1\n", ["line 2 (id 1)", "line 3 (id 2)", "2 roots"]),
+    "no root": (HEADER + "1,2,0.1,1\n2,1,0.1,1\n", ["no root"]),
+    "cycle": (HEADER + "1,,0.1,1\n2,3,0.1,1\n3,2,0.1,1\n4,3,0.1,1\n", ["line 3 (id 2)", "line 5 (id 4)", "cycle (id 2 -> id 3 -> id 2)"]),
+    "own parent": (HEADER + "1,,0.1,1\n2,2,0.1,1\n", ["line 3 (id 2)", "cycle (id 2 -> id 2)"]),
+    "missing parent": (HEADER + "1,,0.1,1\n2,1,0.1,1\n3,9,0.1,1\n", ["line 4 (id 3)", "parent 9 is not the id"]),
+    "duplicate id": (HEADER + "1,,0.1,1\n2,1,0.1,1\n2,1,0.1,1\n", ["line 3 (id 2)", "line 4 (id 2)", "duplicate id 2"]),
+    "zero radius": (HEADER + "1,,0.1,1\n2,1,0,1\n", ["line 3 (id 2)", "radius_mm must be a finite number > 0"]),
+    "negative length": (HEADER + "1,,0.1,1\n2,1,0.1,-2\n", ["line 3 (id 2)", "length_mm must be a finite number > 0"]),
+    "infinite radius": (HEADER + "1,,0.1,1\n2,1,inf,1\n", ["line 3 (id 2)", "radius_mm"]),
+    "nan length": (HEADER + "1,,0.1,1\n2,1,0.1,nan\n", ["line 3 (id 2)", "length_mm"]),
+    "empty radius": (HEADER + "1,,0.1,1\n2,1,,1\n", ["line 3 (id 2)", "got nothing"]),
+    "text radius": (HEADER + "1,,0.1,1\n2,1,wide,1\n", ["line 3 (id 2)", "'wide' is not a number"]),
+    "text id": (HEADER + "1,,0.1,1\nB,1,0.1,1\n", ["line 3", "id 'B' is not a whole number"]),
+    "missing column": ("id,parent,radius_mm\n1,,0.1\n", ["missing column length_mm"]),
+    "some end points": (HEADER.strip() + ",x0_mm\n1,,0.1,1,0\n", ["give all six end-point columns or none"]),
+    "no direction": (HEADER.strip() + ",x0_mm,y0_mm,z0_mm,x1_mm,y1_mm,z1_mm\n1,,0.1,1,0,0,0,0,0,1\n2,1,0.1,1,1,1,1,1,1,1\n",
+                     ["line 3 (id 2)", "end points coincide"]),
+    "no vessels": (HEADER, ["has no vessels"]),
+    "blank lines keep line numbers": (HEADER + "1,,0.1,1\n\n2,1,0.1,0\n", ["line 4 (id 2)"]),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_every_validation_error_names_the_rows(tmp_path, capsys, case):
+    text, expected = BAD[case]
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(TreeFileError) as info:
+        Tree.from_file(path)
+    message = str(info.value)
+    assert "\n" not in message and str(path) in message
+    for part in expected:
+        assert part in message
+    assert main(["run", "--tree", str(path), "--n-emboli", "3", "--seed", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("embolus: error: tree = ") and expected[0] in err and "Traceback" not in err
+
+
+def test_json_errors_name_the_vessel(tmp_path):
+    path = tmp_path / "bad.json"
+    vessels = [{"id": 1, "parent": None, "radius_mm": 0.1, "length_mm": 1}, {"id": 2, "parent": 1, "radius_mm": -1, "length_mm": 1}]
+    path.write_text(json.dumps({"vessels": vessels}))
+    with pytest.raises(TreeFileError, match=r"vessel 2 \(id 2\): radius_mm must be"):
+        Tree.from_file(path)
+    path.write_text("{not json")
+    with pytest.raises(TreeFileError, match="not valid JSON"):
+        Tree.from_file(path)
+
+
+def test_a_tree_too_large_for_memory_is_refused(tmp_path, monkeypatch, capsys):
+    path = tmp_path / "t.csv"
+    symmetric_tree(6).to_file(path)
+    monkeypatch.setattr(embolus.tree, "available_memory", lambda: 1000)
+    with pytest.raises(InvalidValue, match="63 vessels and needs about"):
+        Tree.from_file(path)
+    assert main(["run", "--tree", str(path)]) == 2
+    assert "needs about" in capsys.readouterr().err
+
+
+def test_missing_file_is_named(tmp_path):
+    with pytest.raises(InvalidValue, match="tree = 'nowhere.csv': tree file 'nowhere.csv': no such file"):
+        embolus.Scenario(tree="nowhere.csv")
+
+
+def test_hand_made_trifurcation_solved_by_hand(tmp_path):
+    # ids: root 10 (l = 1 mm) -> 20, 21 (l = 2 mm, terminals) and 30 (l = 1 mm) -> 40, 50 (l = 2 mm, terminals);
+    # below, vessel 0 is id 10, 1 and 2 are ids 20 and 21, 3 is id 30, 4 and 5 are ids 40 and 50.
+    # every radius 0.1 mm, so R = c l with c = 8 mu / (pi r^4) per mm. In units of 1/c:
+    #   G4 = G5 = 1/2, S3 = 1, G3 = 1/(1 + 1) = 1/2; G1 = G2 = 1/2; S0 = 3/2, G0 = 1/(1 + 2/3) = 3/5.
+    #   Q0 = 3P/5 (c); node below 0: P - Q0 R0 = 2P/5; Q1 = Q2 = Q3 = (2P/5)/2 = P/5;
+    #   node below 3: 2P/5 - P/5 = P/5; Q4 = Q5 = (P/5)/2 = P/10.
+    # With 1 blocked: S0 = 1, G0 = 1/2, node below 0: P/2, Q2 = Q3 = P/4, node below 3: P/4, Q4 = Q5 = P/8.
+    # With 4 and 5 blocked: G3 = 0 (a dead end): S0 = 1, G0 = 1/2, node below 0 and below 3 at P/2.
+    rows = "id,parent,radius_mm,length_mm\n50,30,0.1,2\n30,10,0.1,1\n10,,0.1,1\n20,10,0.1,2\n40,30,0.1,2\n21,10,0.1,2\n"
+    path = tmp_path / "tri.csv"
+    path.write_text(rows)
+    tree = Tree.from_file(path)
+    assert list(tree.ids) == [10, 30, 20, 21, 50, 40]  # breadth-first, children in file order
+    v = {i: k for k, i in enumerate(tree.ids)}
+    c = 8 * BLOOD_VISCOSITY / (np.pi * (0.1 * MM) ** 4) * MM
+    P = mmhg_to_pa(100.0)
+    blocked = np.zeros(6, bool)
+    sol = solve(tree, blocked, P, 0.0)
+    expect_q = {10: 3 * P / 5, 20: P / 5, 21: P / 5, 30: P / 5, 40: P / 10, 50: P / 10}
+    expect_p = {10: P, 20: 2 * P / 5, 21: 2 * P / 5, 30: 2 * P / 5, 40: P / 5, 50: P / 5}
+    for i in expect_q:
+        assert sol.flow[v[i]] * c == pytest.approx(expect_q[i], rel=1e-12)
+        assert sol.p_up[v[i]] == pytest.approx(expect_p[i], rel=1e-12)
+    blocked[v[20]] = True
+    sol = solve(tree, blocked, P, 0.0)
+    assert sol.flow[v[20]] == 0.0 and sol.flow[v[10]] * c == pytest.approx(P / 2, rel=1e-12)
+    assert sol.flow[v[21]] * c == pytest.approx(P / 4, rel=1e-12) and sol.flow[v[40]] * c == pytest.approx(P / 8, rel=1e-12)
+    blocked[:] = False
+    blocked[[v[40], v[50]]] = True
+    sol = solve(tree, blocked, P, 0.0)
+    assert sol.flow[v[30]] == 0.0 and sol.p_up[v[40]] == pytest.approx(P / 2, rel=1e-12)
+    assert sol.flow[v[10]] * c == pytest.approx(P / 2, rel=1e-12)
+
+
+def t_junction(theta, alpha=None):
+    """A horizontal root along +x with two children in the x-z plane."""
+    if alpha is None:  # children pointing opposite ways, child A at theta from up
+        d_a = np.array([np.sin(theta), 0.0, np.cos(theta)])
+        d_b = -d_a
+    else:  # a symmetric Y of half-angle alpha in the vertical plane
+        d_a = np.array([np.cos(alpha), 0.0, np.sin(alpha)])
+        d_b = np.array([np.cos(alpha), 0.0, -np.sin(alpha)])
+    return np.array([[1.0, 0.0, 0.0], d_a, d_b]), np.array([1, 3, 3, 3], dtype=np.int32)
+
+
+@pytest.mark.parametrize("buoyancy", [0.0, 0.3, 1.0])
+def test_geometric_buoyancy_reduces_to_the_paper_with_two_children_in_a_plane(buoyancy):
+    for theta in np.linspace(0.0, np.pi, 13)[:-1]:
+        d, cs = t_junction(theta)
+        w = geometric_weights(cs, buoyancy, d, (0.0, 0.0, 1.0))
+        w_a, w_b = bifurcation_weights(theta, buoyancy)
+        assert w[1] == pytest.approx(w_a, abs=1e-15) and w[2] == pytest.approx(w_b, abs=1e-15)
+        # a Y of half-angle alpha from a horizontal parent: cos theta = sin alpha
+        d, cs = t_junction(None, alpha=np.pi / 2 - theta)
+        w = geometric_weights(cs, buoyancy, d, (0.0, 0.0, 1.0))
+        assert w[1] == pytest.approx(w_a, abs=1e-15)
+
+
+def test_geometric_weights_follow_up_and_normalise_over_any_number_of_children():
+    tree = geometric_tree(3, 40, max_children=4)
+    d = tree.directions()
+    w = geometric_weights(tree.child_start, 0.7, d, (0.0, 2.0, 0.0))
+    for v in range(tree.n_vessels):
+        kids = tree.children(v)
+        if kids.shape[0]:
+            assert w[kids].sum() == pytest.approx(1.0, rel=1e-14)
+            raw = 1 + 0.7 * d[kids, 1]
+            assert np.allclose(w[kids], raw / raw.sum(), rtol=1e-14)
+    # no buoyancy: 1/k, as without geometry
+    w0 = geometric_weights(tree.child_start, 0.0, d, (0, 0, 1))
+    assert np.array_equal(w0, routing_weights(tree.child_start, 0.0, np.random.default_rng(0)))
+
+
+def test_straight_down_children_at_full_buoyancy_share_equally():
+    d = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
+    w = geometric_weights(np.array([1, 3, 3, 3], dtype=np.int32), 1.0, d, (0, 0, 1))
+    assert list(w) == [1.0, 0.5, 0.5]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_engine_equals_reference_on_file_trees_with_geometric_buoyancy(tmp_path, seed):
+    tree = geometric_tree(seed, 30 + 10 * seed, max_children=3)
+    assert np.any(np.diff(tree.child_start) == 3)
+    path = tree.to_file(tmp_path / ("t.json" if seed % 2 else "t.csv"))
+    scenario = embolus.Scenario(
+        tree=str(path), buoyancy=1.0 - 0.15 * seed, n_emboli=25, r_max=0.3, t_start=0.0, solubility=10.0,
+        deformable=seed != 2, up=(0.0, 0.3, 1.0) if seed == 4 else (0.0, 0.0, 1.0),
+    )
+    fast = embolus.simulate(scenario, seed=seed)
+    assert_same(fast, simulate_reference(scenario, seed=seed))
+    check_invariants(fast)
+    # the geometry changes the routing weights, so the run differs from random angles
+    plain = Tree(tree.parent, tree.child_start, tree.radius, tree.length)
+    from embolus.simulate import Prepared
+
+    assert not np.array_equal(Prepared(scenario, tree, seed, 0).weight, Prepared(scenario, plain, seed, 0).weight)
+
+
+def test_scenario_checks_up():
+    with pytest.raises(InvalidValue, match="up = "):
+        embolus.Scenario(up=(0, 0, 0))
+    with pytest.raises(InvalidValue, match="up = "):
+        embolus.Scenario(up=(0, 1))
+    assert embolus.Scenario(up=[1, 0, 0]).up == (1.0, 0.0, 0.0)
+
+
+def test_asymmetric_generator_keeps_murrays_law():
+    tree = asymmetric_tree(0.6, spread=0.3, root_radius_mm=0.2, terminal_radius_mm=0.02, seed=3)
+    counts = np.diff(tree.child_start)
+    assert set(counts.tolist()) == {0, 2}
+    for v in np.flatnonzero(counts):
+        a, b = tree.radius[tree.children(v)]
+        assert a**3 + b**3 == pytest.approx(tree.radius[v] ** 3, rel=1e-12)
+        assert 0.3 - 1e-12 <= b / a <= 0.6 + 1e-12
+        assert tree.radius[v] > 0.02 * MM
+    assert np.all(tree.radius[tree.terminals] <= 0.02 * MM * (1 + 1e-9))
+    assert np.allclose(tree.length, 10 * tree.radius, rtol=1e-15)
+    assert tree.max_depth > np.log2(tree.n_terminals)  # asymmetric: deeper than a balanced tree
+
+
+def test_asymmetric_generator_with_ratio_one_is_the_symmetric_tree():
+    sym = symmetric_tree(8, 0.1)
+    gen = asymmetric_tree(1.0, root_radius_mm=0.1, terminal_radius_mm=0.1 * 2 ** (-7 / 3))
+    assert np.array_equal(gen.child_start, sym.child_start)
+    assert np.allclose(gen.radius, sym.radius, rtol=1e-13)
+    assert TERMINAL_RADIUS_MM == pytest.approx(0.00984, rel=1e-3)
+
+
+def test_make_tree_command(tmp_path, capsys):
+    out = tmp_path / "a.csv"
+    assert main(["make-tree", "--asymmetry", "0.8", "--root-radius", "0.1", "--terminal-radius", "0.02", "--out", str(out)]) == 0
+    tree = Tree.from_file(out)
+    assert f"{tree.n_vessels} vessels" in capsys.readouterr().out
+    assert main(["make-tree", "--levels", "5", "--out", str(tmp_path / "s.json")]) == 0
+    same_tree(Tree.from_file(tmp_path / "s.json"), Tree(*[getattr(symmetric_tree(5), a) for a in ("parent", "child_start", "radius", "length")]))
+    assert main(["make-tree", "--spread", "0.1", "--out", str(tmp_path / "x.csv")]) == 2
+    assert main(["make-tree", "--out", str(tmp_path / "x.txt")]) == 2
