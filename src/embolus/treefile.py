@@ -245,7 +245,7 @@ def read_tree(path, viscosity=BLOOD_VISCOSITY) -> Tree:
 
 
 @functools.lru_cache(maxsize=4)
-def _cached(path: str, mtime_ns: int, size: int, viscosity: float) -> Tree:
+def _cached(path: str, abspath: str, mtime_ns: int, size: int, viscosity: float) -> Tree:
     return read_tree(path, viscosity)
 
 
@@ -255,7 +255,7 @@ def load_cached(path, viscosity=BLOOD_VISCOSITY) -> Tree:
         st = os.stat(path)
     except OSError:
         return read_tree(path, viscosity)
-    return _cached(os.path.abspath(path), st.st_mtime_ns, st.st_size, float(viscosity))
+    return _cached(os.fspath(path), os.path.abspath(path), st.st_mtime_ns, st.st_size, float(viscosity))
 
 
 def _columns(tree: Tree) -> dict[str, list[str]]:
