@@ -112,10 +112,10 @@ def test_measured_emboli_members_share_arrivals_and_sizes_and_differ_in_routing(
 def test_n_emboli_comes_from_the_file(tmp_path):
     path = write(tmp_path, "time_s,radius_mm\n1,0.1\n2,0.1\n")
     assert embolus.Scenario(emboli=path, n_emboli=1500).n_emboli == 2  # replaced, as documented
-    with pytest.raises(InvalidValue, match="emboli = .* and n_emboli = 5: give one"):
+    with pytest.raises(InvalidValue, match="emboli = .* and n_emboli = 5: the file holds 2 emboli; give one"):
         embolus.Scenario().replace(emboli=path, n_emboli=5)
-    with pytest.raises(InvalidValue, match="give one"):
-        embolus.Scenario.from_dict({"emboli": path, "n_emboli": 2})
+    # the file's own count is accepted, so that a saved scenario reads back
+    assert embolus.Scenario.from_dict({"emboli": path, "n_emboli": 2}).n_emboli == 2
 
 
 def test_empirical_sizes_are_resampled_from_the_file(tmp_path):

@@ -57,6 +57,16 @@ def _thresholds(text):
     return values
 
 
+def _up(text):
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(map(math.isfinite, values)):
+        raise argparse.ArgumentTypeError(f"--up = {text!r}: must be three numbers x,y,z, e.g. 0,0,1")
+    return values
+
+
 # flag, Scenario field, type, metavar, help
 SCENARIO_OPTIONS = [
     ("--levels", "levels", int, "N", "levels of the symmetric tree (18)"),
@@ -104,6 +114,8 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--pulse", nargs=2, type=_number(float, "--pulse"), metavar=("AMPLITUDE_MMHG", "PERIOD_S"),
                    help="pulsatile inlet pressure P + A sin(2 pi t / T); needs dt <= T / 4")
     g.add_argument("--thresholds", type=_thresholds, metavar="MIN,MIN,...", help="no-flow durations to report, min (10,60,120)")
+    g.add_argument("--tree", metavar="FILE", help="vessel tree file (CSV or .json, docs/trees.md) instead of the symmetric tree")
+    g.add_argument("--up", type=_up, metavar="X,Y,Z", help="direction of 'up' for buoyancy on a tree with end points (0,0,1)")
 
 
 def load_config(path) -> dict:
@@ -151,6 +163,9 @@ def scenario_from_args(args) -> Scenario:
         values["thresholds"] = args.thresholds
     if args.empirical is not None:
         values.update(distribution="empirical", size_file=args.empirical)
+    for field in ("tree", "up"):
+        if getattr(args, field) is not None:
+            values[field] = getattr(args, field)
     if args.radius is not None:
         values.update(distribution="fixed", radius=args.radius)
     if args.lognormal is not None:
@@ -227,6 +242,10 @@ def build_parser() -> Parser:
     plot.add_argument("--out", metavar="FILE.png|FILE.pdf", help="where to write the picture (default: FILE.png beside the data)")
     plot.add_argument("--show", action="store_true", help="open a window instead of writing a file")
     plot.set_defaults(handler=cmd_plot)
+
+    from .cli_trees import register
+
+    register(sub)
     return parser
 
 
@@ -263,8 +282,14 @@ def describe(scenario: Scenario) -> str:
     kind = "deformable bubbles" if scenario.deformable else "rigid spheres"
     arrivals = "" if scenario.emboli is not None else f", {scenario.rate:g} /s from {scenario.t_start:g} s"
     dissolution = ", deformed dissolution" if scenario.dissolution == "deformed" else ""
-    return (
-        f"{scenario.levels}-level tree ({2 ** (scenario.levels - 1)} end arterioles), root radius {scenario.root_radius:g} mm, "
+    if scenario.tree is not None:
+        from .simulate import tree_for
+
+        t = tree_for(scenario)
+        what = f"tree {scenario.tree} ({t.n_vessels} vessels, {t.n_terminals} end arterioles), root radius {t.radius[0] * 1e3:g} mm, "
+    else:
+        what = f"{scenario.levels}-level tree ({2 ** (scenario.levels - 1)} end arterioles), root radius {scenario.root_radius:g} mm, "
+    return what + (
         f"{describe_pressure(scenario)}, P_cap = {scenario.capillary_pressure:g} mmHg\n"
         f"{scenario.n_emboli} {kind}, {describe_sizes(scenario)}{arrivals}; "
         f"A_g = {scenario.buoyancy:g}, m = {scenario.m:g} min/mm^2{dissolution}, K = {scenario.stiction:g} Pa"

@@ -24,6 +24,9 @@ class Scenario:
         gamma: bifurcation exponent (Murray's law: 3).
         length_ratio: vessel length over radius, lambda.
         viscosity: blood viscosity, Pa s.
+        tree: path of a tree file (docs/trees.md) to use instead of the symmetric tree;
+            then levels, root_radius, gamma and length_ratio are unused.
+        up: the direction "up" for buoyancy on a tree file with end points (default +z).
     Blood:
         pressure: inlet pressure P at the root, mmHg.
         capillary_pressure: pressure of the capillary bed P_cap, mmHg.
@@ -90,6 +93,8 @@ class Scenario:
     pulse_period: float = 1.0
     dissolution: str = "sphere"
     m26: float = 130.9
+    tree: str | None = None
+    up: tuple = (0.0, 0.0, 1.0)
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -142,6 +147,7 @@ class Scenario:
             raise InvalidValue("thresholds = (): must name at least one duration in min")
         set_(self, "thresholds", tuple(check_real("thresholds", x, 0.0, strict_low=True) for x in thresholds))
         self._check_clinical()
+        self._check_tree()
 
     def _check_clinical(self):
         set_ = object.__setattr__
@@ -176,6 +182,29 @@ class Scenario:
         check_choice("dissolution", self.dissolution, DISSOLUTIONS)
         set_(self, "m26", check_real("m26", self.m26, 0.0, strict_low=True))
 
+    def _check_tree(self):
+        import os
+
+        from .treefile import load_cached
+
+        set_ = object.__setattr__
+        try:
+            up = tuple(check_real("up", x) for x in self.up)
+        except TypeError:
+            raise InvalidType(f"up = {self.up!r}: must be three numbers x, y, z") from None
+        if len(up) != 3 or not any(up):
+            raise InvalidValue(f"up = {self.up!r}: must be three numbers x, y, z, not all zero")
+        set_(self, "up", up)
+        if self.tree is None:
+            return
+        if not isinstance(self.tree, (str, os.PathLike)):
+            raise InvalidType(f"tree = {self.tree!r}: must be the path of a tree file")
+        set_(self, "tree", os.fspath(self.tree))
+        try:
+            load_cached(self.tree, self.viscosity)
+        except ValueError as exc:
+            raise InvalidValue(f"tree = {self.tree!r}: {exc}") from None
+
     # derived quantities
     @property
     def m(self) -> float:
@@ -184,6 +213,10 @@ class Scenario:
 
     @property
     def n_vessels(self) -> int:
+        if self.tree is not None:
+            from .treefile import load_cached
+
+            return load_cached(self.tree, self.viscosity).n_vessels
         return 2**self.levels - 1
 
     def replace(self, **changes) -> "Scenario":
@@ -226,7 +259,14 @@ def _refuse_both(changes: dict, key: str, others) -> None:
 
 def _expand(changes: dict) -> dict:
     changes = dict(changes)
-    _refuse_both(changes, "emboli", ("n_emboli", "sizes", "r_mean"))
+    if changes.get("emboli") is not None:
+        _refuse_both(changes, "emboli", ("sizes", "r_mean"))
+        if "n_emboli" in changes:  # allowed only as the file's own count (a saved scenario read back)
+            n_file = int(load_emboli(check_path("emboli", changes["emboli"]))[0].shape[0])
+            if changes["n_emboli"] != n_file:
+                raise InvalidValue(f"emboli = {changes['emboli']!r} and n_emboli = {changes['n_emboli']!r}: "
+                                   f"the file holds {n_file} emboli; give one, not both")
+            del changes["n_emboli"]
     _refuse_both(changes, "gas", ("solubility",))
     _refuse_both(changes, "sizes", ("r_mean",) + SIZE_FIELDS)
     if "sizes" in changes:
