@@ -63,6 +63,15 @@ def reference_run():
     return t_fast, t_slow, same
 
 
+def peak_memory_gib() -> float:
+    """This process's peak resident memory (VmHWM; unlike ru_maxrss it does not carry over from the parent)."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 2**20
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
 def one_level(levels: int) -> dict:
     """Build the tree and run 1500 emboli on it; called in a fresh process."""
     pin()
@@ -77,7 +86,7 @@ def one_level(levels: int) -> dict:
     t = time.perf_counter()
     r = embolus.simulate(scenario, seed=1, tree=tree)
     t_run = time.perf_counter() - t
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB -> GiB
+    peak = peak_memory_gib()
     return {"levels": levels, "root_mm": root, "vessels": tree.n_vessels, "tree_s": t_tree, "run_s": t_run,
             "peak_gib": peak, "peak_pct": 100 * r.summary["peak_blocked_fraction"]}
 

@@ -122,3 +122,14 @@ def test_run_plot_writes_the_pictures(tmp_path, capsys):
         assert matplotlib.image.imread(out / f"{name}.png").shape[0] > 300
         assert (out / f"{name}.pdf").exists()
     assert "drew" in capsys.readouterr().out
+
+
+def test_ensemble_plot_writes_the_forecast_pictures(tmp_path, capsys):
+    out = tmp_path / "forecast"
+    argv = ["ensemble", "--emboli", "examples/emboli.csv", "--pressure-trace", "examples/pressure_record.csv",
+            "--levels", "10", "--root-radius", "0.2", "--members", "3", "--workers", "1", "--seed", "1",
+            "--output", str(tmp_path / "e.nc"), "--plot", str(out)]
+    assert main(argv) == 0
+    for name in ("timeseries", "kymograph_member0", "longest_no_flow_member0"):
+        assert matplotlib.image.imread(out / f"{name}.png").shape[0] > 300
+    assert "drew" in capsys.readouterr().out

@@ -212,6 +212,7 @@ def build_parser() -> Parser:
     add_study_options(ens)
     ens.add_argument("--keep-terminals", action="store_true", help="keep every member's per-terminal no-flow times")
     add_output_options(ens, "FILE.nc")
+    ens.add_argument("--plot", metavar="DIR", help="draw the mean with its band, and member 0's kymograph and histogram, into DIR")
     ens.set_defaults(handler=cmd_ensemble)
 
     sw = sub.add_parser("sweep", help="ensembles over a grid of one or two parameters",
@@ -365,6 +366,26 @@ def draw_run(result, tree, folder) -> list[str]:
     return [w for w in written if w.endswith(".png")]
 
 
+def draw_ensemble(result, folder) -> list[str]:
+    from pathlib import Path
+
+    from . import plots
+    from .simulate import simulate
+
+    check_folder("--plot", folder)
+    folder = Path(folder)
+    first = simulate(result.scenario, seed=result.seed, member=0)
+    pressure = None
+    if "inlet_pressure" in first.dataset:
+        pressure = (first.time, first.dataset["inlet_pressure"].values)
+    written = plots.save(plots.ensemble_timeseries(result.dataset, pressure), folder / "timeseries")
+    written += plots.save(plots.kymograph(first), folder / "kymograph_member0")
+    written += plots.save(plots.longest_histogram(first.longest_no_flow, result.scenario.thresholds,
+                                                  title="Longest no-flow interval of each end arteriole, member 0"),
+                          folder / "longest_no_flow_member0")
+    return [w for w in written if w.endswith(".png")]
+
+
 def check_folder(flag: str, folder) -> None:
     import os
     from pathlib import Path
@@ -494,6 +515,8 @@ def cmd_ensemble(args) -> int:
 
     scenario = scenario_from_args(args)
     client = study_context(args)
+    if args.plot:
+        check_folder("--plot", args.plot)
     bar = StudyProgress(args.quiet, "ensemble")
     try:
         result = run_ensemble(scenario, args.members, resumed_seed(args), workers=args.workers, client=client,
@@ -502,6 +525,7 @@ def cmd_ensemble(args) -> int:
         bar.close()
         if client is not None:
             client.close()
+    plotted = draw_ensemble(result, args.plot) if args.plot else []
     if args.json:
         print(json.dumps(result.summary()))
     else:
@@ -511,6 +535,8 @@ def cmd_ensemble(args) -> int:
         print(format_table(result.table, SCALARS))
         if args.output:
             print(f"wrote {args.output}")
+        if plotted:
+            print("drew " + ", ".join(plotted))
     return 0
 
 

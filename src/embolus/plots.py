@@ -188,6 +188,27 @@ def run_timeseries(result):
     return fig
 
 
+def ensemble_timeseries(ds, pressure=None):
+    """Ensemble mean of f(t) with its 95% band and the members' 2.5-97.5% range; the inlet pressure
+    (``pressure``: (time_s, mmHg)) on a second axis when it varies."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), layout="constrained")
+    t = ds["time"].values / 60
+    ax.fill_between(t, 100 * ds["blocked_fraction_p2_5"].values, 100 * ds["blocked_fraction_p97_5"].values,
+                    color=PALETTE[5], alpha=0.25, linewidth=0, label="members, 2.5-97.5%")
+    timeseries_panel(ax, [ensemble_curve(ds, f"mean of {ds.sizes['member']} members, 95% band")])
+    if pressure is not None:
+        right = ax.twinx()
+        line, = right.plot(np.asarray(pressure[0]) / 60, pressure[1], color="0.35", linewidth=1.0, linestyle="--")
+        right.set_ylabel("inlet pressure (mmHg)", color="0.35")
+        right.spines["right"].set_visible(True)
+        ax.set_zorder(right.get_zorder() + 1)  # the legend above the pressure line
+        ax.patch.set_visible(False)
+        handles, labels = ax.get_legend_handles_labels()
+        ax.legend(handles + [line], labels + ["inlet pressure (right)"], loc="best", frameon=True, framealpha=0.9, edgecolor="none")
+    return fig
+
+
 def save(fig, path_stem) -> list[str]:
     """Write ``path_stem``.png and .pdf; return the paths."""
     from .results import atomic_path
@@ -222,9 +243,7 @@ def plot_dataset(ds):
 
         return draw(ds)
     if title == "embolus ensemble":
-        fig, ax = plt.subplots(figsize=(6.5, 4.0), layout="constrained")
-        timeseries_panel(ax, [ensemble_curve(ds, f"mean of {ds.sizes['member']} members, 95% band")])
-        return fig
+        return ensemble_timeseries(ds)
     if title == "embolus sweep":
         axes = json.loads(ds.attrs["axes"])
         names = [a[0] for a in axes]
