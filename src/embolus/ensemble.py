@@ -187,6 +187,47 @@ def member_chunks(members: int, chunk: int) -> list[list[int]]:
     return [list(range(i, min(i + chunk, members))) for i in range(0, members, chunk)]
 
 
+def run_parts(parts, build, *, seed, store=None, keep_terminals=False, workers=None, client=None, progress=None) -> list:
+    """Run every member of every part not already in ``store``; return each part's Dataset, in order.
+
+    ``parts`` is a list of (name, scenario, members). When all members of a part have
+    finished, ``build(records, scenario)`` makes its Dataset, which is saved to the store at
+    once. With a store, every part is read back from it, so that a resumed study and an
+    uninterrupted one assemble the same bytes. ``progress(members_done, members_total,
+    parts_done, parts_total)`` is called as members finish.
+    """
+    todo = [(p, m) for p, (name, _, members) in enumerate(parts) if store is None or not store.done(name) for m in members]
+    total = sum(len(members) for _, _, members in parts)
+    pending = {}
+    kept = {}
+    done = {"members": total - len(todo), "parts": len(parts) - len({p for p, _ in todo})}
+
+    def report():
+        if progress is not None:
+            progress(done["members"], total, done["parts"], len(parts))
+
+    def on_result(i, record):
+        p, _ = todo[i]
+        name, scenario, members = parts[p]
+        pending.setdefault(p, []).append(record)
+        done["members"] += 1
+        if len(pending[p]) == len(members):
+            part = build(pending.pop(p), scenario)
+            if store is not None:
+                store.save(name, part)
+            else:
+                kept[p] = part
+            done["parts"] += 1
+        report()
+
+    report()
+    tasks = [(parts[p][1], seed, m, keep_terminals) for p, m in todo]
+    run_tasks(run_member, tasks, on_result, workers=workers, client=client)
+    if store is None:
+        return [kept[p] for p in range(len(parts))]
+    return [store.load(name) for name, _, _ in parts]
+
+
 def run_ensemble(
     scenario: Scenario,
     members: int = 100,
@@ -213,38 +254,13 @@ def run_ensemble(
         store = Store(output, {"kind": "ensemble", "version": __version__, "scenario": scenario.to_dict(), "seed": str(seed),
                                "members": members, "keep_terminals": keep_terminals, "checkpoint_every": checkpoint_every},
                       resume=resume)
-    parts = {}
-    todo = []
-    for c, chunk in enumerate(chunks):
-        if store is not None and store.done(f"members-{c:06d}"):
-            continue
-        todo.extend((c, m) for m in chunk)
-    pending = {c: {} for c, _ in todo}
-    done_count = members - len(todo)
-    if progress is not None:
-        progress(done_count, members)
-
-    def on_result(i, record):
-        nonlocal done_count
-        c, m = todo[i]
-        pending[c][m] = record
-        done_count += 1
-        if len(pending[c]) == len(chunks[c]):
-            part = records_to_dataset(list(pending.pop(c).values()), scenario)
-            if store is not None:
-                store.save(f"members-{c:06d}", part)
-            else:
-                parts[c] = part
-        if progress is not None:
-            progress(done_count, members)
-
+    parts = [(f"members-{c:06d}", scenario, chunk) for c, chunk in enumerate(chunks)]
     try:
-        run_tasks(run_member, [(scenario, seed, m, keep_terminals) for _, m in todo], on_result, workers=workers, client=client)
-        if store is not None:
-            parts = {c: store.load(f"members-{c:06d}") for c in range(len(chunks))}
-        n_time = max(p.sizes["time"] for p in parts.values())
-        ds = xr.concat([pad_time(parts[c], n_time, scenario.dt) for c in range(len(chunks))], dim="member")
-        ds = add_band(ds)
+        datasets = run_parts(parts, records_to_dataset, seed=seed, store=store, keep_terminals=keep_terminals,
+                             workers=workers, client=client,
+                             progress=None if progress is None else (lambda done, total, *_: progress(done, total)))
+        n_time = max(d.sizes["time"] for d in datasets)
+        ds = add_band(xr.concat([pad_time(d, n_time, scenario.dt) for d in datasets], dim="member"))
         ds.attrs = study_attrs("ensemble", scenario, seed, members, table=scalar_table(ds))
         if store is not None:
             store.finish(ds)

@@ -15,8 +15,7 @@ import numpy as np
 import xarray as xr
 
 from ._version import __version__
-from .ensemble import add_band, check_study_args, pad_time, records_to_dataset, run_member, scalar_table, study_attrs
-from .parallel import run_tasks
+from .ensemble import add_band, check_study_args, pad_time, records_to_dataset, run_parts, scalar_table, study_attrs
 from .scenario import ALIASES, Scenario, check_name
 from .store import Store
 from .validation import InvalidValue
@@ -150,38 +149,13 @@ def run_sweep(
         manifest = {"kind": "sweep", "version": __version__, "scenario": scenario.to_dict(), "seed": str(seed),
                     "members": members, "axes": [[a.name, list(a.values)] for a in axes]}
         store = Store(output, manifest, resume=resume)
-    names = ["cell-" + "-".join(f"{i:04d}" for i in index) for index, _ in grid]
-    parts = {}
-    todo = [(c, m) for c in range(len(grid)) if store is None or not store.done(names[c]) for m in range(members)]
-    pending = {}
-    total = len(grid) * members
-    counts = {"members": total - len(todo), "cells": len(grid) - len({c for c, _ in todo})}
-    if progress is not None:
-        progress(counts["members"], total, counts["cells"], len(grid))
-
-    def on_result(i, record):
-        c, _ = todo[i]
-        pending.setdefault(c, []).append(record)
-        counts["members"] += 1
-        if len(pending[c]) == members:
-            part = cell_dataset(pending.pop(c), grid[c][1])
-            if store is not None:
-                store.save(names[c], part)
-            else:
-                parts[c] = part
-            counts["cells"] += 1
-        if progress is not None:
-            progress(counts["members"], total, counts["cells"], len(grid))
-
+    parts = [("cell-" + "-".join(f"{i:04d}" for i in index), cell, range(members)) for index, cell in grid]
     try:
-        run_tasks(run_member, [(grid[c][1], seed, m, False) for c, m in todo], on_result, workers=workers, client=client)
-        if store is not None:
-            parts = {c: store.load(names[c]) for c in range(len(grid))}
-        n_time = max(p.sizes["time"] for p in parts.values())
-        shape = [len(a.values) for a in axes]
-        nested = np.empty(shape, dtype=object)
-        for c, (index, _) in enumerate(grid):
-            part = pad_time(parts[c], n_time, scenario.dt)
+        datasets = run_parts(parts, cell_dataset, seed=seed, store=store, workers=workers, client=client, progress=progress)
+        n_time = max(d.sizes["time"] for d in datasets)
+        nested = np.empty([len(a.values) for a in axes], dtype=object)
+        for (index, _), part in zip(grid, datasets):
+            part = pad_time(part, n_time, scenario.dt)
             nested[index] = part.expand_dims({a.name: [a.values[i]] for a, i in zip(axes, index)})
         ds = xr.combine_nested(nested.tolist(), concat_dim=[a.name for a in axes], combine_attrs="drop")
         ds.attrs = study_attrs("sweep", scenario, seed, members, axes=[[a.name, list(a.values)] for a in axes])
