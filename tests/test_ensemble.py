@@ -110,3 +110,26 @@ def test_ensemble_bad_input(capsys, argv, words):
     assert len(err.strip().splitlines()) == 1
     for w in words:
         assert w in err
+
+
+def test_resume_of_a_finished_output(tmp_path):
+    out = tmp_path / "e.nc"
+    first = run_ensemble(SCENARIO, 3, seed=5, workers=1, output=out)
+    calls = []
+    again = run_ensemble(SCENARIO, 3, seed=5, workers=1, output=out, resume=True, progress=lambda d, t: calls.append(d))
+    assert calls == [] and again.dataset.identical(first.dataset)  # nothing recomputed
+    with pytest.raises(ValueError, match=r"finished, but by a different run \(members: stored 3, now 4"):
+        run_ensemble(SCENARIO, 4, seed=5, workers=1, output=out, resume=True)
+    with pytest.raises(ValueError, match=r"scenario.pressure: stored 100.0, now 90.0"):
+        run_ensemble(SCENARIO.replace(pressure=90.0), 3, seed=5, workers=1, output=out, resume=True)
+
+
+def test_cli_hints_and_early_checks(capsys):
+    assert main(["ensemble", "--member", "3"]) == 2
+    assert "did you mean --members?" in capsys.readouterr().err
+    assert main(["run", "--n-embol", "10"]) == 2  # no silent abbreviations
+    assert "did you mean --n-emboli?" in capsys.readouterr().err
+    assert main(["run", *ARGS, "--seed", "-1"]) == 2
+    assert "seed = -1" in capsys.readouterr().err
+    assert main(["run", *ARGS, "--output", "/proc/embolus-test.nc"]) == 2
+    assert "cannot be written" in capsys.readouterr().err

@@ -7,6 +7,7 @@ line on stderr that names the parameter, the value and what is allowed, and stat
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import math
 import os
@@ -25,11 +26,26 @@ class UsageError(Exception):
 
 
 class Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)  # --n-embol must not quietly mean --n-emboli
+        super().__init__(*args, **kwargs)
+
     def error(self, message):
         # our converters already name the flag: drop argparse's "argument --x: " prefix
         if message.startswith("argument ") and ": --" in message:
             message = message.split(": ", 1)[1]
         raise UsageError(message)
+
+
+def unrecognized(extra: list[str], command_parser) -> UsageError:
+    """The error for arguments no option takes, with the nearest option of the command."""
+    options = sorted({o for a in command_parser._actions for o in a.option_strings})
+    hints = []
+    for token in extra:
+        near = difflib.get_close_matches(token.split("=")[0], options, n=1) if token.startswith("-") else []
+        if near:
+            hints.append(f"{token}: did you mean {near[0]}?")
+    return UsageError(f"unrecognized arguments: {' '.join(extra)}" + (f" ({'; '.join(hints)})" if hints else ""))
 
 
 def _number(kind, flag):
@@ -93,7 +109,7 @@ SCENARIO_OPTIONS = [
     ("--m26", "m26", float, "MIN/MM2", "dissolution constant of air at aspect ratio 2.6, min/mm^2 (130.9; deformed only)"),
     ("--gas", "gas", str, "NAME", "gas preset: air or soluble20 (20 times more soluble, the paper's)"),
 ]
-FILE_FIELDS = ("emboli", "size_file", "pressure_trace")
+FILE_FIELDS = ("emboli", "size_file", "pressure_trace", "tree")
 SIZE_KEYS = ("distribution", "r_min", "r_max", "radius", "median", "sigma", "size_file", "sizes", "r_mean")
 # a key given on the command line replaces these keys of a config file
 OVERRIDES = {"gas": ("solubility",), "solubility": ("gas",), "emboli": ("n_emboli",),
@@ -239,7 +255,7 @@ def build_parser() -> Parser:
 
     plot = sub.add_parser("plot", help="draw a saved run, ensemble, sweep or figure",
                           description="Draw any file written by embolus (run, ensemble, sweep or figure data).")
-    plot.add_argument("file", metavar="FILE.nc")
+    plot.add_argument("file", metavar="FILE.nc|FILE.csv")
     plot.add_argument("--out", metavar="FILE.png|FILE.pdf", help="where to write the picture (default: FILE.png beside the data)")
     plot.add_argument("--show", action="store_true", help="open a window instead of writing a file")
     plot.set_defaults(handler=cmd_plot)
@@ -247,6 +263,7 @@ def build_parser() -> Parser:
     from .cli_trees import register
 
     register(sub)
+    parser.commands = sub.choices
     return parser
 
 
@@ -325,8 +342,12 @@ def cmd_run(args) -> int:
     from .results import check_output_path
     from .simulate import Prepared, new_seed, simulate, tree_for
 
+    from .simulate import check_seed
+    from .validation import check_int
+
     scenario = scenario_from_args(args)
-    seed = new_seed() if args.seed is None else args.seed
+    seed = new_seed() if args.seed is None else check_seed(args.seed)
+    check_int("member", args.member, 0)
     if args.output:
         check_output_path(args.output)
     tree = tree_for(scenario)
@@ -437,10 +458,13 @@ def cmd_plot(args) -> int:
         check_output_path(out, (".png", ".pdf", ".svg"))
     plots.interactive(args.show)
     try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            fig = plots.plot_dataset(ds.load())
+        if path.suffix.lower() == ".csv":
+            fig = plots.plot_csv(path)
+        else:
+            with xr.open_dataset(path, engine="netcdf4") as ds:
+                fig = plots.plot_dataset(ds.load())
     except (OSError, ValueError) as exc:
-        raise UsageError(f"file = {args.file!r}: not a NetCDF file embolus can read ({exc})") from None
+        raise UsageError(f"file = {args.file!r}: not a file of embolus ({str(exc).splitlines()[0]})") from None
     if args.show:
         import matplotlib.pyplot as plt
 
@@ -580,14 +604,19 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = None
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
         if args.command is None:
             parser.print_help()
             return EXIT_USAGE
+        if extra:
+            raise unrecognized(extra, parser.commands[args.command])
         return args.handler(args)
     except (UsageError, InvalidValue, InvalidType) as exc:
         print(f"embolus: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:  # e.g. `embolus run --json | head`: the reader left; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except KeyboardInterrupt:
         if args is not None and getattr(args, "resume", None) is not None and args.output:
             print(f"embolus: interrupted; finished work is kept in {args.output}.parts: "

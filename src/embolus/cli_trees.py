@@ -57,6 +57,9 @@ def register(sub) -> None:
     plot.set_defaults(handler=cmd_plot_tree)
 
 
+TREE_KEYS = ("levels", "root_radius", "gamma", "length_ratio", "viscosity", "tree", "up", "dt")
+
+
 def load_run(run_path, tree_path=None):
     """The run's scenario, its tree (``tree_path`` or the one recorded) and its per-vessel outputs."""
     import xarray as xr
@@ -75,7 +78,8 @@ def load_run(run_path, tree_path=None):
         raise UsageError(f"RUN.nc = {str(run_path)!r}: not a NetCDF file of embolus ({str(exc).splitlines()[0]})") from None
     if "scenario" not in ds.attrs or "blockage_vessel" not in ds:
         raise UsageError(f"RUN.nc = {str(run_path)!r}: has no per-vessel blockage records; save it again with embolus run --output")
-    params = json.loads(ds.attrs["scenario"])
+    # only the tree and the time step matter here: the run's other input files need not be at hand
+    params = {k: v for k, v in json.loads(ds.attrs["scenario"]).items() if k in TREE_KEYS}
     if tree_path is not None:
         params["tree"] = tree_path
     try:

@@ -254,6 +254,8 @@ def run_ensemble(
         store = Store(output, {"kind": "ensemble", "version": __version__, "scenario": scenario.to_dict(), "seed": str(seed),
                                "members": members, "keep_terminals": keep_terminals, "checkpoint_every": checkpoint_every},
                       resume=resume)
+    if store is not None and store.finished is not None:
+        return EnsembleResult(store.finished, scenario, seed)
     parts = [(f"members-{c:06d}", scenario, chunk) for c, chunk in enumerate(chunks)]
     try:
         datasets = run_parts(parts, records_to_dataset, seed=seed, store=store, keep_terminals=keep_terminals,

@@ -158,7 +158,8 @@ def draw(ds: xr.Dataset):
     members = json.loads(ds.attrs["members"])
     map_rows = ds.sizes.get("threshold_0", 0) if map_labels else 0
     rows = (1 if series_labels else 0) + map_rows
-    fig = plt.figure(figsize=(9.0, 3.6 * rows + 0.5), layout="constrained")
+    fig = plt.figure(figsize=(9.5, 3.6 * rows + 0.5), layout="constrained")
+    fig.get_layout_engine().set(wspace=0.08)
     grid = fig.add_gridspec(rows, 2)
     row = 0
     letter = iter("abcdefgh")
@@ -173,12 +174,13 @@ def draw(ds: xr.Dataset):
         timeseries_panel(ax, curves, title=f"({next(letter)}) ensemble means of {members['series']} runs, 95% bands")
         row = 1
     for j in range(map_rows):
+        top = max(float(np.max(ds[f"map_{i}"].values[:, :, j])) for i in range(len(map_labels)))  # one scale per row
         for i, label in enumerate(map_labels):
             ax = fig.add_subplot(grid[row + j, i])
             th = float(ds[f"map_{i}_threshold"].values[j])
             mesh = map_panel(ax, ds["r_mean"].values, ds["n_emboli"].values, ds[f"map_{i}"].values[:, :, j],
-                             title=f"({next(letter)}) {label}: no flow >= {threshold_label(th)}")
-            colorbar(fig, mesh, ax, "end arterioles (%)")
+                             title=f"({next(letter)}) {label}: no flow >= {threshold_label(th)}", vmax=top if top > 0 else None)
+            colorbar(fig, mesh, ax, "end arterioles (%); black: none")
     quick = "\nquick preview: small ensembles and grid, not for publication" if int(ds.attrs.get("quick", 0)) else ""
     fig.suptitle(f"Figure {n}: {ds.attrs['caption']}{quick}", fontsize=11, x=0.01, ha="left")
     return fig

@@ -14,6 +14,7 @@ import numpy as np
 #: Okabe & Ito (2008) colours: blue, vermillion, bluish green, orange, reddish purple, sky blue.
 PALETTE = ("#0072B2", "#D55E00", "#009E73", "#E69F00", "#CC79A7", "#56B4E9")
 LINESTYLES = ("-", "--", "-.", ":")
+MARKERS = ("v", "D", "s", "^")
 
 
 _SHOW = {"on": False}
@@ -48,8 +49,9 @@ def timeseries_panel(ax, curves: list[dict], *, title: str | None = None) -> Non
         ax.fill_between(t, 100 * np.asarray(c["low"]), 100 * np.asarray(c["high"]), color=colour, alpha=0.25, linewidth=0)
         ax.plot(t, 100 * np.asarray(c["mean"]), color=colour, linestyle=LINESTYLES[i % len(LINESTYLES)], linewidth=1.6, label=c["label"])
         if c.get("t_clear_s") is not None and np.isfinite(c["t_clear_s"]):
-            ax.plot([c["t_clear_s"] / 60], [0], marker="v", color=colour, markersize=8, clip_on=False, linestyle="none",
-                    label=f"washout ends, {c['t_clear_s'] / 60:.0f} min")
+            ax.plot([c["t_clear_s"] / 60], [0], marker=MARKERS[i % len(MARKERS)], color=colour, markersize=8, clip_on=False,
+                    linestyle="none", markerfacecolor="none" if i % 2 else colour, markeredgewidth=1.5,
+                    label=f"washout ends ({c['label']}): {c['t_clear_s'] / 60:.0f} min")
     ends = [c["t_end_s"] for c in curves if c.get("t_end_s") is not None]
     if ends:
         ax.axvline(np.mean(ends) / 60, color="0.3", linestyle=":", linewidth=1.2, label="embolisation ends")
@@ -75,6 +77,7 @@ def map_panel(ax, r_mean, n_emboli, percent, *, title: str, vmax: float | None =
     values = np.ma.masked_less_equal(np.asarray(percent, dtype=float).T, 0.0)
     x_edges = _edges(np.asarray(r_mean, dtype=float))
     y_edges = _edges(np.asarray(n_emboli, dtype=float))
+    x_edges[0], y_edges[0] = max(x_edges[0], 0.0), max(y_edges[0], 0.0)  # no negative radii or counts
     top = vmax if vmax is not None else (float(values.max()) if values.count() else 1.0)
     mesh = ax.pcolormesh(x_edges, y_edges, values, cmap=cmap, vmin=0.0, vmax=max(top, 1e-9), shading="flat")
     ax.set_facecolor("black")
@@ -168,12 +171,18 @@ def longest_histogram(longest_s, thresholds_min=(10, 60, 120), *, title: str | N
     for i, th in enumerate(thresholds_min):
         share = np.count_nonzero(longest_min >= th) / longest_min.shape[0]
         ax.axvline(th, color=PALETTE[(i + 1) % len(PALETTE)], linestyle=LINESTYLES[(i + 1) % 4], linewidth=1.4,
-                   label=f">= {threshold_label(th * 60)}: {100 * share:.3g}% of end arterioles")
+                   label=f">= {threshold_label(th * 60)}: {100 * share:.3g}%")
     ax.set_xlabel("longest interval without flow (min)")
     ax.set_ylabel("end arterioles")
+    if blocked.shape[0]:
+        from matplotlib.ticker import LogFormatter, LogLocator
+
+        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(LogFormatter(labelOnlyBase=False))
     zero = 100 * (1 - blocked.shape[0] / max(longest_min.shape[0], 1))
     ax.set_title(title or f"Longest no-flow interval of each end arteriole ({zero:.1f}% never lost flow)", loc="left")
-    ax.legend(frameon=False)
+    fig.legend(loc="outside lower center", ncols=len(thresholds_min), frameon=False,
+               title="share of end arterioles without flow for at least")
     return fig
 
 
@@ -209,6 +218,18 @@ def ensemble_timeseries(ds, pressure=None):
     return fig
 
 
+def plot_csv(path):
+    """The time series of a run saved as CSV (``embolus run --output run.csv``)."""
+    plt = _plt()
+    with open(path) as fh:
+        header = [line for line in fh if line.startswith("#")]
+    data = np.loadtxt(path, delimiter=",", comments="#", skiprows=len(header) + 1, ndmin=2)
+    fig, ax = plt.subplots(figsize=(6.5, 4.0), layout="constrained")
+    f = data[:, 1]
+    timeseries_panel(ax, [{"label": "saved run", "time_s": data[:, 0], "mean": f, "low": f, "high": f}])
+    return fig
+
+
 def save(fig, path_stem) -> list[str]:
     """Write ``path_stem``.png and .pdf; return the paths."""
     from .results import atomic_path
@@ -234,6 +255,17 @@ def ensemble_curve(ds, label: str) -> dict:
             "t_end_s": t_end, "t_clear_s": t_clear}
 
 
+UNITS = {"r_mean": "mean embolus radius (mm)", "n_emboli": "number of emboli", "pressure": "inlet pressure (mmHg)",
+         "capillary_pressure": "capillary pressure (mmHg)", "r_max": "largest radius (mm)", "r_min": "smallest radius (mm)",
+         "radius": "radius (mm)", "median": "median radius (mm)", "stiction": "stiction K (Pa)", "buoyancy": "buoyancy $A_g$",
+         "solubility": "solubility factor", "rate": "arrival rate (1/s)", "t_start": "start (s)", "root_radius": "root radius (mm)",
+         "m0": "m0 (min/mm$^2$)", "levels": "levels"}
+
+
+def axis_label(name: str) -> str:
+    return UNITS.get(name, name)
+
+
 def plot_dataset(ds):
     """A figure for any saved run, ensemble, sweep or figure, by its ``title`` attribute."""
     plt = _plt()
@@ -254,13 +286,14 @@ def plot_dataset(ds):
             if len(names) == 2:
                 m = map_panel(ax, ds[names[0]].values, ds[names[1]].values, share.isel(threshold=j).transpose(*names).values,
                               title=f"no flow for >= {threshold_label(th[j])}")
-                ax.set_xlabel(names[0] + (" (mm)" if names[0] == "r_mean" else ""))
-                ax.set_ylabel(names[1].replace("n_emboli", "number of emboli"))
-                colorbar(fig, m, ax, "end arterioles (%)")
+                ax.set_xlabel(axis_label(names[0]))
+                ax.set_ylabel(axis_label(names[1]))
+                colorbar(fig, m, ax, "end arterioles (%); black: none")
             else:
                 ax.plot(ds[names[0]].values, share.isel(threshold=j).values, marker="o", color=PALETTE[0])
-                ax.set_xlabel(names[0])
+                ax.set_xlabel(axis_label(names[0]))
                 ax.set_ylabel("end arterioles (%)")
+                ax.set_ylim(bottom=0)
                 ax.set_title(f"no flow for >= {threshold_label(th[j])}", loc="left")
         return fig
     if title == "embolus run":

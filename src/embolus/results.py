@@ -27,17 +27,25 @@ def threshold_key(minutes: float) -> str:
 
 
 def check_output_path(path, suffixes=(".csv", ".nc")) -> Path:
-    """Raise ValueError unless ``path`` has an allowed suffix and its folder can be written."""
+    """Raise InvalidValue unless ``path`` has an allowed suffix and a file can be written there."""
     p = Path(path)
     if p.suffix.lower() not in suffixes:
         raise InvalidValue(f"output = {str(path)!r}: must end in {' or '.join(suffixes)}")
     folder = p.parent if str(p.parent) else Path(".")
+    if folder.exists() and not folder.is_dir():
+        raise InvalidValue(f"output = {str(path)!r}: {str(folder)!r} is a file, not a folder")
     if not folder.is_dir():
         raise InvalidValue(f"output = {str(path)!r}: folder {str(folder)!r} does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise InvalidValue(f"output = {str(path)!r}: cannot be written (permission denied)")
     if p.is_dir():
         raise InvalidValue(f"output = {str(path)!r}: is a folder, not a file")
+    try:  # permissions alone do not tell (root, read-only mounts, /proc): try it
+        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InvalidValue(f"output = {str(path)!r}: cannot be written ({exc.strerror or exc})") from None
+    if p.exists() and not os.access(p, os.W_OK):
+        raise InvalidValue(f"output = {str(path)!r}: cannot be written (permission denied)")
     return p
 
 
@@ -45,7 +53,10 @@ def check_output_path(path, suffixes=(".csv", ".nc")) -> Path:
 def atomic_path(path):
     """Yield a temporary path beside ``path``; rename it onto ``path`` only on success."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent if str(path.parent) else ".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent if str(path.parent) else ".")
+    except OSError as exc:
+        raise InvalidValue(f"output = {str(path)!r}: cannot be written ({exc.strerror or exc})") from None
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)

@@ -21,17 +21,35 @@ from .results import atomic_path, check_output_path, write_netcdf
 from .validation import InvalidValue
 
 
+def differences(found: dict, wanted: dict) -> str:
+    """The keys where two manifests differ, scenario parameters by name."""
+    out = []
+    for key in sorted(set(found) | set(wanted)):
+        a, b = found.get(key), wanted.get(key)
+        if a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += [f"{key}.{k}: stored {a.get(k)!r}, now {b.get(k)!r}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+        else:
+            out.append(f"{key}: stored {a!r}, now {b!r}")
+    return "; ".join(out)
+
+
 class Store:
     def __init__(self, output, manifest: dict, *, resume: bool):
         self.output = check_output_path(output, (".nc",))
         self.folder = Path(str(self.output) + ".parts")
-        self.manifest = manifest
+        self.manifest = json.loads(json.dumps(manifest))
         self._lock = None
+        self.finished = None
         if self.folder.exists() and not resume:
             raise InvalidValue(
                 f"output = {str(output)!r}: {self.folder} holds an unfinished run; "
                 "add --resume to finish it, or delete that folder to start again"
             )
+        if resume and not self.folder.exists() and self.output.exists():
+            self.finished = self._read_finished()
+            return
         try:
             self.folder.mkdir(exist_ok=True)
             self._lock = open(self.folder / "lock", "a+")
@@ -45,19 +63,28 @@ class Store:
             raise InvalidValue(f"output = {str(output)!r}: the store {self.folder} is locked by another running process") from None
         self._check_manifest()
 
+    def _read_finished(self) -> xr.Dataset:
+        """With --resume on a finished output: the output itself, if it was made by this very run."""
+        try:
+            with xr.open_dataset(self.output, engine="netcdf4") as ds:
+                found = json.loads(ds.attrs.get("study", "{}"))
+                if found == self.manifest:
+                    return ds.load()
+        except (OSError, ValueError):
+            found = {}
+        raise InvalidValue(f"--resume: {self.output} is finished, but by a different run "
+                           f"({differences(found, self.manifest)[:400] or 'not an embolus study'})")
+
     def _check_manifest(self) -> None:
         path = self.folder / "manifest.json"
-        wanted = json.loads(json.dumps(self.manifest))
         if path.exists():
             found = json.loads(path.read_text())
-            if found != wanted:
-                keys = sorted(k for k in set(found) | set(wanted) if found.get(k) != wanted.get(k))
-                details = "; ".join(f"{k}: stored {found.get(k)!r}, now {wanted.get(k)!r}" for k in keys)
+            if found != self.manifest:
                 self.close()
-                raise InvalidValue(f"--resume: {self.folder} was made by a different run ({details[:300]})")
+                raise InvalidValue(f"--resume: {self.folder} was made by a different run ({differences(found, self.manifest)[:400]})")
         else:
             with atomic_path(path) as tmp:
-                tmp.write_text(json.dumps(wanted, indent=1))
+                tmp.write_text(json.dumps(self.manifest, indent=1))
 
     def part_path(self, name: str) -> Path:
         return self.folder / f"{name}.nc"
@@ -73,7 +100,8 @@ class Store:
             return ds.load()
 
     def finish(self, ds: xr.Dataset) -> Path:
-        """Write the final file, then remove the parts."""
+        """Write the final file (which records the manifest), then remove the parts."""
+        ds.attrs["study"] = json.dumps(self.manifest)
         write_netcdf(ds, self.output)
         self.close()
         shutil.rmtree(self.folder, ignore_errors=True)

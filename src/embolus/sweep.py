@@ -72,6 +72,8 @@ def parse_axis(spec: str) -> Axis:
             raise InvalidValue(f"axis = {spec!r}: START, STOP and NUM must be numbers") from None
         if not num.is_integer() or num < 1:
             raise InvalidValue(f"axis = {spec!r}: NUM = {parts[2]!r} must be a whole number >= 1 (the grid has no points)")
+        if num == 1 and start != stop:
+            raise InvalidValue(f"axis = {spec!r}: one point cannot include both ends; give NUM >= 2, or START = STOP")
         if not (np.isfinite(start) and np.isfinite(stop)):
             raise InvalidValue(f"axis = {spec!r}: START and STOP must be finite")
         raw = [f"{float(v):.12g}" for v in np.linspace(start, stop, int(num))]  # 0.06, not 0.060000000000000005
@@ -149,6 +151,8 @@ def run_sweep(
         manifest = {"kind": "sweep", "version": __version__, "scenario": scenario.to_dict(), "seed": str(seed),
                     "members": members, "axes": [[a.name, list(a.values)] for a in axes]}
         store = Store(output, manifest, resume=resume)
+    if store is not None and store.finished is not None:
+        return SweepResult(store.finished, axes, seed)
     parts = [("cell-" + "-".join(f"{i:04d}" for i in index), cell, range(members)) for index, cell in grid]
     try:
         datasets = run_parts(parts, cell_dataset, seed=seed, store=store, workers=workers, client=client, progress=progress)

@@ -150,6 +150,7 @@ class Tree:
     def from_parents(cls, parent, radius, length, viscosity=BLOOD_VISCOSITY, *, ids=None, start_mm=None, end_mm=None) -> "Tree":
         """Build a tree from any parent array (-1 marks the root); reorders into breadth-first order.
 
+        ``radius`` and ``length`` are in metres (SI, as inside the engine; tree files are in mm).
         ``ids`` (one per vessel) and the end points ``start_mm``/``end_mm`` (n, 3) are reordered
         with the vessels; use :func:`breadth_first_order` to map indices otherwise.
         """
