@@ -11,7 +11,6 @@ with no blockage at all.
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -35,7 +34,7 @@ def ensemble_row(label: str, ds: xr.Dataset) -> str:
     eq = [100 * f[i, (t >= tl - 300) & (t <= tl)].mean() for i, tl in enumerate(ds["t_last_arrival_s"].values)]
     over = 100 * ds["over_threshold"].values
     return (f"| {label} | {mean_se(100 * ds['peak_blocked_fraction'].values)} | {mean_se(ds['peak_time_s'].values / 60)} | "
-            f"{mean_se(eq)} | {mean_se(ds['washout_s'].values / 60)} | "
+            f"{mean_se(eq)} | {mean_se(ds['blocked_fraction_integral_s'].values / 60)} | {mean_se(ds['washout_s'].values / 60)} | "
             + " | ".join(mean_se(over[:, j]) for j in range(over.shape[1])) + " |")
 
 
@@ -46,24 +45,32 @@ def main(folder: str) -> None:
         spec = figures.spec(n)
         print(f"\n### Figure {n}: {spec['caption']}\n")
         if spec["series"]:
-            print("| ensemble | peak (%) | peak time (min) | equilibrium (%) | washout (min) | >= 10 min (%) | >= 1 h (%) | >= 2 h (%) |")
-            print("|---|---|---|---|---|---|---|---|")
+            print("| ensemble | peak (%) | peak time (min) | equilibrium (%) | integral of f (min) | washout (min) "
+                  "| >= 10 min (%) | >= 1 h (%) | >= 2 h (%) |")
+            print("|---|---|---|---|---|---|---|---|---|")
             for panel in spec["series"]:
                 path = folder / "data" / f"{figures._key('ensemble', panel.scenario, members=size.members, seed=2013)}.nc"
+                if not path.exists():
+                    print(f"| {panel.label} | not computed yet |")
+                    continue
                 with xr.open_dataset(path) as ds:
                     print(ensemble_row(panel.label, ds.load()))
         for panel in spec["maps"]:
             key = figures._key("sweep", panel.scenario, members=size.map_members, seed=2013, x=size.x, y=size.y)
+            if not (folder / "data" / f"{key}.nc").exists():
+                print(f"- map {panel.label}: not computed yet")
+                continue
             with xr.open_dataset(folder / "data" / f"{key}.nc") as ds:
                 share = 100 * ds["over_threshold_mean"]
                 for th in panel.thresholds:
                     m = share.sel(threshold=th * 60.0)
-                    best = m.where(m == m.max(), drop=True)
-                    print(f"- map {panel.label}, >= {th:g} min: largest cell {float(m.max()):.3g}% "
-                          f"(r_mean {float(best['r_mean'][0]):g} mm, n {int(best['n_emboli'][0])}); "
+                    top = float(m.max())
+                    where = m.where(m == top, drop=True)
+                    print(f"- map {panel.label}, >= {th:g} min: largest {top:.3g}% in {int((m == top).sum())} cell(s), first at "
+                          f"r_mean {float(where['r_mean'][0]):g} mm, n {int(where['n_emboli'][0])}; at the paper's scenario "
+                          f"(r_mean 0.15 mm, n 1500) {float(m.sel(r_mean=0.15, n_emboli=1500, method='nearest')):.3g}%; "
                           f"{int((m == 0).sum())} of {m.size} cells without any such blockage")
-    attrs = json.loads(json.dumps({"version": figures.__version__}))
-    print(f"\n(embolus {attrs['version']})")
+    print(f"\n(embolus {figures.__version__})")
 
 
 if __name__ == "__main__":

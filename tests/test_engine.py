@@ -268,3 +268,16 @@ def test_a_held_bubble_lives_longer_when_its_deformation_is_counted():
     life = 4 * np.pi * 97.5 * 0.2**2 * 60
     assert release_sphere == pytest.approx(life * (1 - 0.25), rel=0.01)  # a shrinks to r at 3/4 of its life
     assert release_deformed > 1.2 * release_sphere
+
+
+def test_the_fast_path_for_binary_trees_draws_the_paper_weights():
+    from embolus.emboli import routing_weights
+    from embolus.physics import bifurcation_weights
+
+    tree = symmetric_tree(9)
+    w = routing_weights(tree.child_start, 0.7, np.random.default_rng(3))
+    counts = np.diff(tree.child_start)
+    first = tree.child_start[:-1][counts == 2]
+    w_a, w_b = bifurcation_weights(np.random.default_rng(3).uniform(0.0, np.pi, first.shape[0]), 0.7)
+    assert np.array_equal(w[first], w_a) and np.array_equal(w[first + 1], w_b) and w[0] == 1.0
+    assert np.all(routing_weights(tree.child_start, 0.0, np.random.default_rng(3))[1:] == 0.5)

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .inputs import load_emboli, load_sizes
-from .physics import bifurcation_weights
+from .physics import bifurcation_weights, first_child_weight
 
 STREAMS = ("arrival", "size", "angle", "route")
 
@@ -76,25 +76,28 @@ def routing_weights(child_start: np.ndarray, buoyancy: float, rng: np.random.Gen
     """
     if directions is not None:
         return geometric_weights(child_start, buoyancy, directions, up)
-    counts = np.diff(child_start)
-    n = counts.shape[0]
-    w = np.ones(n)
-    binary = bool(np.all((counts == 0) | (counts == 2)))
-    if binary:  # children of the j-th bifurcation are vessels 2j + 1 and 2j + 2
-        w[1:] = 0.5
-    else:
-        k = counts[counts > 0]
-        w[1:] = np.repeat(1.0 / k, k)
-    if buoyancy > 0.0:
-        if binary:
-            w_a, w_b = bifurcation_weights(rng.uniform(0.0, math.pi, (n - 1) // 2), buoyancy)
+    n = child_start.shape[0] - 1
+    half = (n - 1) // 2
+    w = np.empty(n)
+    w[0] = 1.0
+    if n % 2 == 1 and child_start[0] == 1 and bool(np.all(np.diff(child_start[: half + 1]) == 2)):
+        # a full binary tree: vessel j < half has the children 2j + 1 and 2j + 2, the rest are terminals
+        if buoyancy > 0.0:
+            w_a = rng.uniform(0.0, math.pi, half)
+            first_child_weight(w_a, buoyancy, out=w_a)
             w[1::2] = w_a
-            w[2::2] = w_b
+            np.subtract(1.0, w_a, out=w[2::2])
         else:
-            bif = child_start[:-1][counts == 2]
-            w_a, w_b = bifurcation_weights(rng.uniform(0.0, math.pi, bif.shape[0]), buoyancy)
-            w[bif] = w_a
-            w[bif + 1] = w_b
+            w[1:] = 0.5
+        return w
+    counts = np.diff(child_start)
+    k = counts[counts > 0]
+    w[1:] = np.repeat(1.0 / k, k)
+    if buoyancy > 0.0:
+        bif = child_start[:-1][counts == 2]
+        w_a, w_b = bifurcation_weights(rng.uniform(0.0, math.pi, bif.shape[0]), buoyancy)
+        w[bif] = w_a
+        w[bif + 1] = w_b
     return w
 
 

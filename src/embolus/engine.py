@@ -281,7 +281,7 @@ def _merge(buf_s, buf_e, a_off, a_len, own_s, own_e, out_off):
 
 
 @jit
-def terminal_no_flow(iv_v, iv_s, iv_e, parent, child_start, below, max_depth, longest, total):
+def terminal_no_flow(iv_v, iv_s, iv_e, parent, child_start, below, max_depth, max_children, longest, total):
     """Each terminal's longest run and total of no-flow steps, from the blockage intervals.
 
     A terminal has no flow while any vessel on its path to the root is blocked, so its
@@ -301,10 +301,6 @@ def terminal_no_flow(iv_v, iv_s, iv_e, parent, child_start, below, max_depth, lo
     buf_e = np.empty(size, dtype=np.int64)
     off = np.zeros(max_depth + 2, dtype=np.int64)
     ln = np.zeros(max_depth + 2, dtype=np.int64)
-    max_children = 1
-    for v in range(n):
-        if child_start[v + 1] - child_start[v] > max_children:
-            max_children = child_start[v + 1] - child_start[v]
     stack = np.empty((max_depth + 1) * max_children + 1, dtype=np.int64)
     sdepth = np.empty((max_depth + 1) * max_children + 1, dtype=np.int64)
     top = 0
@@ -333,9 +329,10 @@ def terminal_no_flow(iv_v, iv_s, iv_e, parent, child_start, below, max_depth, lo
                 tot += length
                 if length > best:
                     best = length
-            for i in range(t, t + below[v]):
-                longest[i] = best
-                total[i] = tot
+            if tot > 0:  # the outputs start at zero
+                for i in range(t, t + below[v]):
+                    longest[i] = best
+                    total[i] = tot
             t += below[v]
         else:
             for ch in range(c_hi - 1, c_lo - 1, -1):
@@ -392,7 +389,7 @@ def run(tree, arrival, a0, life, weight, route_rng, *, p_in, p_cap, stiction, de
     fraction = np.zeros(max_steps)
     held = np.zeros(max_steps, dtype=np.int32)
     in_tree = np.zeros(max_steps, dtype=np.int32)
-    max_children = int(np.max(np.diff(tree.child_start))) if n > 1 else 1
+    max_children = max(tree.max_children, 1)
     path = np.zeros(tree.max_depth + 1, dtype=np.int64)
     path_g = np.zeros(tree.max_depth + 1)
     wf = np.zeros(max(max_children, 1))
@@ -433,7 +430,7 @@ def run(tree, arrival, a0, life, weight, route_rng, *, p_in, p_cap, stiction, de
     total = np.zeros(tree.n_terminals, dtype=np.int64)
     terminal_no_flow(
         np.ascontiguousarray(iv[:, 0]), np.ascontiguousarray(iv[:, 1]), np.ascontiguousarray(iv[:, 2]),
-        tree.parent, tree.child_start, tree.n_terminals_below, tree.max_depth, longest, total,
+        tree.parent, tree.child_start, tree.n_terminals_below, tree.max_depth, max_children, longest, total,
     )
     return EngineOutput(
         fraction[:steps], held[:steps], in_tree[:steps], longest, total,

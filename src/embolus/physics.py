@@ -59,12 +59,21 @@ def is_held(a, r, dp, stiction, deformable):
     return math.pi * r * r * dp < 2.0 * stiction * math.pi * r * cylinder_length(a, r)
 
 
+def first_child_weight(theta, buoyancy, out=None):
+    """w_A = (1 + A_g cos theta) / 2 of a bifurcation at angle ``theta`` (rad); ``out`` may be ``theta`` itself."""
+    w_a = np.cos(theta, out=out)
+    w_a *= buoyancy
+    w_a += 1.0
+    w_a /= 2.0
+    return w_a
+
+
 def bifurcation_weights(theta, buoyancy):
     """Routing weights (w_A, w_B) of a bifurcation at angle ``theta`` (rad) for buoyancy A_g in [0, 1].
 
     w_A = (1 + A_g cos theta) / 2 and w_B = 1 - w_A. Works on scalars and arrays.
     """
-    w_a = (1.0 + buoyancy * np.cos(theta)) / 2.0
+    w_a = first_child_weight(np.asarray(theta, dtype=np.float64), buoyancy)
     return w_a, 1.0 - w_a
 
 

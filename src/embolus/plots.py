@@ -51,7 +51,7 @@ def timeseries_panel(ax, curves: list[dict], *, title: str | None = None) -> Non
         if c.get("t_clear_s") is not None and np.isfinite(c["t_clear_s"]):
             ax.plot([c["t_clear_s"] / 60], [0], marker=MARKERS[i % len(MARKERS)], color=colour, markersize=8, clip_on=False,
                     linestyle="none", markerfacecolor="none" if i % 2 else colour, markeredgewidth=1.5,
-                    label=f"washout ends ({c['label']}): {c['t_clear_s'] / 60:.0f} min")
+                    label=f"washout ends ({c['label']}) at {c['t_clear_s'] / 60:.0f} min")
     ends = [c["t_end_s"] for c in curves if c.get("t_end_s") is not None]
     if ends:
         ax.axvline(np.mean(ends) / 60, color="0.3", linestyle=":", linewidth=1.2, label="embolisation ends")

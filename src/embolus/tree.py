@@ -82,6 +82,7 @@ class Tree:
     n_terminals_below: np.ndarray = field(init=False, repr=False)
     terminals: np.ndarray = field(init=False, repr=False)
     max_depth: int = field(init=False)
+    max_children: int = field(init=False)
 
     def __post_init__(self):
         n = self.parent.shape[0]
@@ -99,6 +100,7 @@ class Tree:
         set_(self, "n_terminals_below", below)
         set_(self, "terminals", terminals)
         set_(self, "max_depth", int(depth))
+        set_(self, "max_children", int(np.max(np.diff(self.child_start))) if n > 1 else 1)
 
     @property
     def n_vessels(self) -> int:
