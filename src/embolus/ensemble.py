@@ -9,6 +9,7 @@ in each member (to the shares over the thresholds) and kept only with
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 
@@ -257,7 +258,7 @@ def run_ensemble(
     if store is not None and store.finished is not None:
         return EnsembleResult(store.finished, scenario, seed)
     parts = [(f"members-{c:06d}", scenario, chunk) for c, chunk in enumerate(chunks)]
-    try:
+    with store or contextlib.nullcontext():
         datasets = run_parts(parts, records_to_dataset, seed=seed, store=store, keep_terminals=keep_terminals,
                              workers=workers, client=client,
                              progress=None if progress is None else (lambda done, total, *_: progress(done, total)))
@@ -266,7 +267,4 @@ def run_ensemble(
         ds.attrs = study_attrs("ensemble", scenario, seed, members, table=scalar_table(ds))
         if store is not None:
             store.finish(ds)
-    finally:
-        if store is not None:
-            store.close()
     return EnsembleResult(ds, scenario, seed)

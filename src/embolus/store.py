@@ -112,5 +112,11 @@ class Store:
             self._lock.close()
             self._lock = None
 
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
     def __del__(self):
         self.close()

@@ -8,6 +8,7 @@ shares over each threshold averaged over members, and the mean f(t) with its 95%
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from typing import NamedTuple
 
@@ -154,7 +155,7 @@ def run_sweep(
     if store is not None and store.finished is not None:
         return SweepResult(store.finished, axes, seed)
     parts = [("cell-" + "-".join(f"{i:04d}" for i in index), cell, range(members)) for index, cell in grid]
-    try:
+    with store or contextlib.nullcontext():
         datasets = run_parts(parts, cell_dataset, seed=seed, store=store, workers=workers, client=client, progress=progress)
         n_time = max(d.sizes["time"] for d in datasets)
         nested = np.empty([len(a.values) for a in axes], dtype=object)
@@ -165,7 +166,4 @@ def run_sweep(
         ds.attrs = study_attrs("sweep", scenario, seed, members, axes=[[a.name, list(a.values)] for a in axes])
         if store is not None:
             store.finish(ds)
-    finally:
-        if store is not None:
-            store.close()
     return SweepResult(ds, axes, seed)
