@@ -340,7 +340,7 @@ def format_summary(scenario: Scenario, s: dict) -> str:
 
 def cmd_run(args) -> int:
     from .results import check_output_path
-    from .simulate import Prepared, new_seed, simulate, tree_for
+    from .simulate import new_seed, simulate, tree_for
 
     from .simulate import check_seed
     from .validation import check_int
@@ -351,13 +351,11 @@ def cmd_run(args) -> int:
     if args.output:
         check_output_path(args.output)
     tree = tree_for(scenario)
-    bar = progress_bar(Prepared(scenario, tree, seed, args.member).max_steps, args.quiet, "run", "step")
+    bar = StudyProgress(args.quiet, "run", unit="step")
     try:
-        result = simulate(scenario, seed=seed, member=args.member, tree=tree,
-                          progress=None if bar is None else (lambda k: bar.update(k - bar.n)))
+        result = simulate(scenario, seed=seed, member=args.member, tree=tree, progress=bar)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     if args.output:
         result.save(args.output)
     if args.plot:
@@ -477,16 +475,17 @@ def cmd_plot(args) -> int:
 
 
 class StudyProgress:
-    """A progress bar over the members of a study (and its cells); silent off a terminal."""
+    """A progress bar over the members of a study (and its cells), or a run's steps; silent off a terminal."""
 
-    def __init__(self, quiet: bool, desc: str):
+    def __init__(self, quiet: bool, desc: str, unit: str = "run"):
         self.quiet = quiet
         self.desc = desc
+        self.unit = unit
         self.bar = None
 
     def __call__(self, done, total, cells_done=None, cells_total=None):
         if self.bar is None:
-            self.bar = progress_bar(total, self.quiet, self.desc, "run")
+            self.bar = progress_bar(total, self.quiet, self.desc, self.unit)
             if self.bar is None:
                 self.quiet = True
         if self.bar is not None:

@@ -366,7 +366,7 @@ def run(tree, arrival, a0, life, weight, route_rng, *, p_in, p_cap, stiction, de
     Generator that supplies the routing draws. ``p_in`` is the inlet pressure (Pa), a scalar
     or one per step (at least ``max_steps``). ``deformed`` switches to deformation-aware
     dissolution with m_0 = ``m0`` and m_2.6 = ``m26`` (s/m^2; ``life`` then only bounds the
-    run). ``progress(step)`` is called between chunks.
+    run). ``progress(step, max_steps)`` is called between chunks.
     """
     n = tree.n_vessels
     m = arrival.shape[0]
@@ -419,7 +419,7 @@ def run(tree, arrival, a0, life, weight, route_rng, *, p_in, p_cap, stiction, de
             break
         else:
             if progress is not None and k_stop > 0:
-                progress(int(c[K]))
+                progress(int(c[K]), max_steps)
             k_stop = min(max_steps, k_stop + chunk)
     steps = int(c[K])
     censored = not (c[NEXT] == m and c[IN_TREE] == 0)

@@ -84,7 +84,7 @@ def simulate(scenario: Scenario | None = None, *, seed: int | None = None, membe
 
     ``seed`` (None: fresh entropy, recorded in the result) and ``member`` select the
     random streams: the run is member ``member`` of an ensemble seeded by ``seed``.
-    ``tree`` replaces the scenario's symmetric tree. ``progress(step)`` is called now
+    ``tree`` replaces the scenario's symmetric tree. ``progress(step, max_steps)`` is called now
     and then during long runs.
     """
     scenario = Scenario() if scenario is None else scenario
