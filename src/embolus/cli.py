@@ -350,6 +350,8 @@ def cmd_run(args) -> int:
     check_int("member", args.member, 0)
     if args.output:
         check_output_path(args.output)
+    if args.plot:
+        check_folder("--plot", args.plot)
     tree = tree_for(scenario)
     bar = StudyProgress(args.quiet, "run", unit="step")
     try:
@@ -376,7 +378,6 @@ def draw_run(result, tree, folder) -> list[str]:
 
     from . import plots
 
-    check_folder("--plot", folder)
     folder = Path(folder)
     written = []
     written += plots.save(plots.run_timeseries(result), folder / "timeseries")
@@ -391,7 +392,6 @@ def draw_ensemble(result, folder) -> list[str]:
     from . import plots
     from .simulate import simulate
 
-    check_folder("--plot", folder)
     folder = Path(folder)
     first = simulate(result.scenario, seed=result.seed, member=0)
     pressure = None
@@ -406,16 +406,16 @@ def draw_ensemble(result, folder) -> list[str]:
 
 
 def check_folder(flag: str, folder) -> None:
-    import os
     from pathlib import Path
+
+    from .results import check_writable
 
     path = Path(folder)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"{flag} = {str(folder)!r}: cannot make that folder ({exc.strerror})") from None
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise UsageError(f"{flag} = {str(folder)!r}: cannot be written (permission denied)")
+    check_writable(path, f"{flag} = {str(folder)!r}")
 
 
 def cmd_figure(args) -> int:

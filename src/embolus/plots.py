@@ -188,13 +188,7 @@ def longest_histogram(longest_s, thresholds_min=(10, 60, 120), *, title: str | N
 
 def run_timeseries(result):
     """f(t) of one run as a figure."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 4.0), layout="constrained")
-    s = result.summary
-    f = result.blocked_fraction
-    timeseries_panel(ax, [{"label": f"seed {s['seed']}, member {s['member']}", "time_s": result.time, "mean": f,
-                           "low": f, "high": f, "t_end_s": s["t_last_arrival_s"], "t_clear_s": s["t_clear_s"]}])
-    return fig
+    return plot_dataset(result.dataset)
 
 
 def ensemble_timeseries(ds, pressure=None):

@@ -26,6 +26,17 @@ def threshold_key(minutes: float) -> str:
     return f"{minutes * 60:g}"
 
 
+def check_writable(folder: Path, what: str) -> None:
+    """Raise InvalidValue unless a file can be made in ``folder``: permissions alone do not tell
+    (root, read-only mounts, /proc), so try it."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".embolus-", suffix=".probe", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InvalidValue(f"{what}: cannot be written ({exc.strerror or exc})") from None
+
+
 def check_output_path(path, suffixes=(".csv", ".nc")) -> Path:
     """Raise InvalidValue unless ``path`` has an allowed suffix and a file can be written there."""
     p = Path(path)
@@ -38,12 +49,7 @@ def check_output_path(path, suffixes=(".csv", ".nc")) -> Path:
         raise InvalidValue(f"output = {str(path)!r}: folder {str(folder)!r} does not exist")
     if p.is_dir():
         raise InvalidValue(f"output = {str(path)!r}: is a folder, not a file")
-    try:  # permissions alone do not tell (root, read-only mounts, /proc): try it
-        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=folder)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise InvalidValue(f"output = {str(path)!r}: cannot be written ({exc.strerror or exc})") from None
+    check_writable(folder, f"output = {str(path)!r}")
     if p.exists() and not os.access(p, os.W_OK):
         raise InvalidValue(f"output = {str(path)!r}: cannot be written (permission denied)")
     return p
