@@ -27,57 +27,123 @@ MIN_CAP_SHARE = 1e-3
 
 @dataclass(frozen=True)
 class Scenario:
-    """Every parameter of MODEL.md, with the paper's defaults, in the paper's units.
+    """Every parameter of a run (MODEL.md), with the paper's defaults, in the paper's units.
 
-    Tree (the paper's symmetric tree):
-        levels: number of levels L (18: 131072 terminal arterioles).
-        root_radius: radius of the root vessel, mm.
-        gamma: bifurcation exponent (Murray's law: 3).
-        length_ratio: vessel length over radius, lambda.
-        viscosity: blood viscosity, Pa s.
-        tree: path of a tree file (docs/trees.md) to use instead of the symmetric tree;
-            then levels, root_radius, gamma and length_ratio are unused.
-        up: the direction "up" for buoyancy on a tree file with end points (default +z).
-        angles: how the bifurcations of a tree without end points face "up" for buoyancy:
-            "uniform" (MODEL.md: theta uniform on [0, pi) at each bifurcation) or "embedded"
-            (each bifurcation a random 3-D orientation, children at Murray's branching angle,
-            weighted by their directions as in a tree file with end points).
-    Blood:
-        pressure: inlet pressure P at the root, mmHg.
-        capillary_pressure: pressure of the capillary bed P_cap, mmHg.
-        stiction: coefficient of stiction K, Pa (N/m^2).
-    Emboli:
-        deformable: True for gas bubbles that deform to sausages; False for rigid spheres.
-        buoyancy: A_g in [0, 1]; 0 is neutrally buoyant, 1 highly buoyant.
-        m0: dissolution constant of air, min/mm^2.
-        solubility: factor s on the dissolution rate: m = m0 / s.
-        n_emboli: number of emboli that enter.
-        distribution: "uniform" (radius on [r_min, r_max]), "fixed" (every embolus of
-            ``radius``), "lognormal" (median ``median``, shape ``sigma``) or "empirical"
-            (radii resampled, with replacement, from the measured sizes in ``size_file``).
-        r_min, r_max, radius, median: radii, mm.
-        sigma: standard deviation of log(radius).
-        r_cap: largest radius, mm, of a random size distribution ("uniform", "lognormal",
-            "empirical"): the distribution truncated at r_cap (draws above it are redrawn).
-            None: no cap.
-        rate: mean arrival rate, emboli per s (Poisson).
-        t_start: time of the first possible arrival, s.
-    Run:
-        dt: time step, s.
-        t_max: stop here, s (None: run until every embolus has left or dissolved).
-        thresholds: no-flow durations reported, min.
-    Clinical inputs (see docs/clinical.md):
-        emboli: CSV of measured emboli (``time_s`` and ``diameter_um`` or ``radius_mm``),
-            or None. Replaces the random arrivals and sizes; ``n_emboli`` is set to its rows.
-        size_file: CSV of measured sizes for distribution = "empirical".
-        pressure_trace: CSV of the inlet pressure (``time_s``, ``pressure_mmhg``),
-            interpolated at each step; replaces ``pressure``.
-        pulse_amplitude, pulse_period: a pulse P + A sin(2 pi t / T) on the inlet
-            pressure, A in mmHg (0: steady), T in s.
-        dissolution: "sphere" (the paper: every bubble dissolves as a sphere) or
-            "deformed" (a held bubble dissolves at its aspect ratio X = Lc / r).
-        m26: dissolution constant of air at aspect ratio X = 2.6, min/mm^2 ("deformed").
-    Presets (to ``replace`` and config files): ``sizes="chung2015"``, ``gas="soluble20"``.
+    A Scenario is frozen and validated when it is built: a value outside its physical range
+    (the table in the API reference, and ``Ranges`` below) is refused naming it. Change one
+    with :meth:`replace`, which validates the copy.
+
+    Parameters
+    ----------
+    levels : int
+        Tree: number of levels L of the symmetric tree (18: 131072 terminal arterioles).
+    root_radius : float
+        Tree: radius of the root vessel, mm.
+    gamma : float
+        Tree: bifurcation exponent (Murray's law: 3).
+    length_ratio : float
+        Tree: vessel length over radius, lambda.
+    viscosity : float
+        Blood viscosity, Pa s.
+    pressure : float
+        Blood: inlet pressure P at the root, mmHg.
+    capillary_pressure : float
+        Blood: pressure of the capillary bed P_cap, mmHg.
+    stiction : float
+        Blood: coefficient of stiction K, Pa (N/m^2).
+    deformable : bool
+        Emboli: True for gas bubbles that deform to sausages; False for rigid spheres.
+    buoyancy : float
+        Emboli: A_g in [0, 1]; 0 is neutrally buoyant, 1 highly buoyant.
+    m0 : float
+        Emboli: dissolution constant of air, min/mm^2.
+    solubility : float
+        Emboli: factor s on the dissolution rate: m = m0 / s.
+    n_emboli : int
+        Emboli: number of emboli that enter.
+    distribution : str
+        Emboli: "uniform" (radius on [r_min, r_max]), "fixed" (every embolus of ``radius``),
+        "lognormal" (median ``median``, shape ``sigma``) or "empirical" (radii resampled, with
+        replacement, from the measured sizes in ``size_file``).
+    r_min : float
+        Emboli: smallest radius of the "uniform" distribution, mm.
+    r_max : float
+        Emboli: largest radius of the "uniform" distribution, mm.
+    radius : float or None
+        Emboli: the radius of every embolus of the "fixed" distribution, mm.
+    median : float or None
+        Emboli: median radius of the "lognormal" distribution, mm.
+    sigma : float or None
+        Emboli: standard deviation of log(radius) of the "lognormal" distribution.
+    rate : float
+        Emboli: mean arrival rate, emboli per s (Poisson).
+    t_start : float
+        Emboli: time of the first possible arrival, s.
+    dt : float
+        Run: time step, s.
+    t_max : float or None
+        Run: stop here, s (None: run until every embolus has left or dissolved).
+    thresholds : tuple of float
+        Run: no-flow durations reported, min.
+    emboli : str or None
+        Clinical (docs/clinical.md): CSV of measured emboli (``time_s`` and ``diameter_um`` or
+        ``radius_mm``), or None. Replaces the random arrivals and sizes; ``n_emboli`` is set to
+        its rows.
+    size_file : str or None
+        Clinical: CSV of measured sizes for distribution = "empirical".
+    pressure_trace : str or None
+        Clinical: CSV of the inlet pressure (``time_s``, ``pressure_mmhg``), interpolated at
+        each step; replaces ``pressure``.
+    pulse_amplitude : float
+        Clinical: amplitude A of a pulse P + A sin(2 pi t / T) on the inlet pressure, mmHg
+        (0: steady).
+    pulse_period : float
+        Clinical: period T of the pulse, s.
+    dissolution : str
+        Clinical: "sphere" (the paper: every bubble dissolves as a sphere) or "deformed" (a held
+        bubble dissolves at its aspect ratio X = Lc / r).
+    m26 : float
+        Clinical: dissolution constant of air at aspect ratio X = 2.6, min/mm^2 ("deformed").
+    tree : str or None
+        Tree: path of a tree file (docs/trees.md) to use instead of the symmetric tree; then
+        levels, root_radius, gamma and length_ratio are unused.
+    up : tuple of float
+        Tree: the direction "up" (x, y, z) for buoyancy on a tree file with end points
+        (default +z).
+    angles : str
+        Tree: how the bifurcations of a tree without end points face "up" for buoyancy:
+        "uniform" (MODEL.md: theta uniform on [0, pi) at each bifurcation) or "embedded" (each
+        bifurcation a random 3-D orientation, children at Murray's branching angle, weighted
+        by their directions as in a tree file with end points).
+    r_cap : float or None
+        Emboli: largest radius, mm, of a random size distribution ("uniform", "lognormal",
+        "empirical"): the distribution truncated at r_cap (draws above it are redrawn).
+        None: no cap.
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        A value outside its range, or values that contradict each other (a ValueError).
+    embolus.validation.InvalidType
+        A value of the wrong type (a TypeError).
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(pressure=50, buoyancy=0.0)
+    >>> s.pressure, s.n_emboli, s.r_max
+    (50.0, 1500, 0.3)
+    >>> s.replace(deformable=False).deformable
+    False
+    >>> embolus.Scenario(buoyancy=2)
+    Traceback (most recent call last):
+    ...
+    embolus.validation.InvalidValue: buoyancy = 2: must be a finite number >= 0 and <= 1 (A_g is a share by definition)
+
+    Notes
+    -----
+    Presets (for :meth:`replace` and config files): ``sizes="chung2015"``, ``gas="soluble20"``;
+    ``r_mean=x`` means radii uniform on [0, 2x].
     """
 
     levels: int = TREE_LEVELS

@@ -138,14 +138,46 @@ def _check_scenario(scenario):
 class Simulation:
     """The state of one run of the model, advanced step by step.
 
-    ``Simulation(scenario, seed=, member=, tree=)`` is member ``member`` of the ensemble seeded
-    by ``seed`` (None: fresh entropy, recorded in the result), on ``tree`` (default: the
-    scenario's). Its emboli are the scenario's shower (random, or its measured file) and any
-    given later with :meth:`add_emboli`; ``shower=False`` starts with none.
-
+    It is member ``member`` of the ensemble seeded by ``seed``, on ``tree``. Its emboli are the
+    scenario's shower (random, or its measured file) and any given later with :meth:`add_emboli`.
     The clock :attr:`now_s` starts at 0. :meth:`advance` runs every step at a time before a
     given one, :meth:`finish` runs until the tree is clear (or ``t_max``), :meth:`fork` makes an
     independent copy, and :meth:`result` gives the :class:`~embolus.results.RunResult` so far.
+
+    Parameters
+    ----------
+    scenario : Scenario, optional
+        The parameters (default: the paper's, ``Scenario()``).
+    seed : int, optional
+        Seed of the ensemble (None: fresh entropy, recorded in the result).
+    member : int
+        Member of that ensemble (0 to 999999): its random streams are child ``member`` of
+        ``numpy.random.SeedSequence(seed)``.
+    tree : Tree, optional
+        A tree to run on instead of the scenario's (lengths in m).
+    shower : bool
+        False: start with no emboli of the scenario's own; give them with :meth:`add_emboli`.
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        A seed or member out of range, or a run too large for the memory this process may use.
+    embolus.validation.InvalidType
+        A scenario or tree of the wrong type.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> sim = embolus.Simulation(s, seed=1)
+    >>> sim.advance(30.0).now_s
+    30.0
+    >>> sim.add_emboli([35.0], [0.05]).n_emboli
+    61
+    >>> sim.fork().finish().result().summary["censored"]
+    False
+    >>> sim.result().summary["censored"]  # the original still waits at 30 s
+    True
     """
 
     def __init__(self, scenario: Scenario | None = None, *, seed: int | None = None, member: int = 0,
@@ -211,8 +243,20 @@ class Simulation:
 
     # feeding it
     def add_emboli(self, times_s, radii_mm) -> "Simulation":
-        """Emboli not known when the run began: arrival times (s, not before :attr:`now_s`) and
-        initial radii (mm, >= 0), one each. Emboli at the same time keep the order given."""
+        """Add emboli not known when the run began; emboli at the same time keep the order given.
+
+        Parameters
+        ----------
+        times_s : array_like of float
+            Arrival times, s, not before :attr:`now_s`.
+        radii_mm : array_like of float
+            Initial radii, mm (>= 0), one per time.
+
+        Returns
+        -------
+        Simulation
+            This simulation, to chain calls.
+        """
         times = _finite_array("times_s", times_s)
         radii = _finite_array("radii_mm", radii_mm)
         if times.shape != radii.shape:
@@ -251,10 +295,22 @@ class Simulation:
 
     # running it
     def advance(self, until_s, progress=None) -> "Simulation":
-        """Run every step at a time before ``until_s`` (s); the clock moves to ``until_s``.
+        """Run every step at a time before ``until_s``; the clock moves to ``until_s``.
 
-        Stops early at ``t_max``. While nothing is in the tree or to come, nothing is recorded:
-        the steps are run, and recorded, once more emboli are added.
+        Stops early at ``t_max``. While nothing is in the tree or to come, nothing is recorded: the
+        steps are run, and recorded, once more emboli are added.
+
+        Parameters
+        ----------
+        until_s : float
+            Time to advance to, s.
+        progress : callable, optional
+            ``progress(step, steps_bound)``, called now and then on long runs.
+
+        Returns
+        -------
+        Simulation
+            This simulation, to chain calls.
         """
         until = check_real("until_s", until_s, 0.0)
         if until > 0.0:
@@ -270,7 +326,15 @@ class Simulation:
     def finish(self, progress=None) -> "Simulation":
         """Run until the tree is clear and no embolus is to come, or to ``t_max``.
 
-        ``progress(step, steps_bound)`` is called now and then on long runs.
+        Parameters
+        ----------
+        progress : callable, optional
+            ``progress(step, steps_bound)``, called now and then on long runs.
+
+        Returns
+        -------
+        Simulation
+            This simulation, to chain calls.
         """
         self._run(self._prep.step_bound(self._emb.arrival, self._emb.a0), progress)
         self._now = max(self._now, self.steps * self.scenario.dt)
@@ -310,13 +374,25 @@ class Simulation:
                                       for name in ("blocked_fraction", "held", "in_tree")})
 
     def fork(self) -> "Simulation":
-        """An independent copy of the run in its current state (the tree and scenario are shared)."""
+        """An independent copy of the run in its current state (the tree and scenario are shared).
+
+        Returns
+        -------
+        Simulation
+            The copy; advancing it leaves this one as it is.
+        """
         shared = [self.tree, self.scenario, self._prep, *self._tree, *self._paths]
         return copy.deepcopy(self, memo={id(x): x for x in shared})
 
     # results
     def result(self) -> RunResult:
-        """The :class:`~embolus.results.RunResult` of the steps run so far (censored if emboli remain)."""
+        """The result of the steps run so far (censored if emboli remain).
+
+        Returns
+        -------
+        RunResult
+            Its summary, time series and per-terminal no-flow times.
+        """
         c = self._c
         steps = self.steps
         e = self._emb
@@ -373,9 +449,35 @@ def simulate(scenario: Scenario | None = None, *, seed: int | None = None, membe
              progress=None) -> RunResult:
     """Run the model once, to the end: ``Simulation(...).finish().result()``.
 
-    ``seed`` (None: fresh entropy, recorded in the result) and ``member`` select the
-    random streams: the run is member ``member`` of an ensemble seeded by ``seed``.
-    ``tree`` replaces the scenario's symmetric tree. ``progress(step, max_steps)`` is called now
-    and then during long runs.
+    Parameters
+    ----------
+    scenario, seed, member, tree
+        As for :class:`Simulation`: the parameters (default ``Scenario()``), the seed (None:
+        fresh entropy), the member (0 to 999999) and a tree instead of the scenario's.
+    progress : callable, optional
+        ``progress(step, max_steps)``, called now and then during long runs.
+
+    Returns
+    -------
+    RunResult
+        The summary (``.summary``: shares as fractions, times in s), the time series and each
+        terminal's longest and total no-flow time (s), with the seed and scenario.
+
+    Raises
+    ------
+    embolus.validation.InvalidValue, embolus.validation.InvalidType
+        As :class:`Simulation` does.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> r = embolus.simulate(s, seed=1)
+    >>> r.summary["entered"], r.summary["exited"] + r.summary["dissolved"]
+    (60, 60)
+    >>> r.summary == embolus.simulate(s, seed=1).summary  # the same seed, the same bits
+    True
+    >>> r.longest_no_flow.shape  # s, one per terminal arteriole
+    (64,)
     """
     return Simulation(scenario, seed=seed, member=member, tree=tree).finish(progress).result()

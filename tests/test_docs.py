@@ -1,0 +1,137 @@
+"""The documentation: every public name has a numpydoc docstring, and its examples run.
+
+The public names are found, not listed: every name of ``embolus._EXPORTS``, and every name
+that an API page (docs/api/*.md) documents, with the public methods of each class. A new
+export, or a new module with its API page, is checked without an edit here.
+"""
+
+import doctest
+import importlib
+import inspect
+import pathlib
+import re
+import sys
+
+import pytest
+
+numpydoc_validate = pytest.importorskip("numpydoc.validate", reason="the docs extra (pip install '.[docs]') checks docstrings")
+
+import embolus
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+API = ROOT / "docs" / "api"
+AUTOMODULE = re.compile(r"^\.\. automodule:: (embolus\.\w+)\n(?:   :members:(.*)\n)?", re.M)
+#: numpydoc checks every public function and class passes (see numpydoc's validation codes):
+#: a docstring, every parameter documented and none unknown, a Returns section where a value is
+#: returned, and an Examples section
+CHECKS = {"GL08", "PR01", "PR02", "RT01", "EX01"}
+#: methods and properties are documented on their class's page: a docstring and every parameter
+MEMBER_CHECKS = {"GL08", "PR01", "PR02"}
+#: an exception needs a docstring that says when it is raised
+ERROR_CHECKS = {"GL08"}
+
+
+def api_pages() -> dict[str, list[str]]:
+    """Module name -> the names its API page documents (its ``:members:``, else its ``__all__``
+    or every public function and class defined in it)."""
+    pages = {}
+    for page in sorted(API.glob("*.md")):
+        for match in AUTOMODULE.finditer(page.read_text()):
+            module = importlib.import_module(match[1])
+            listed = [n.strip() for n in (match[2] or "").split(",") if n.strip()]
+            if not listed:
+                listed = list(getattr(module, "__all__", [])) or [
+                    n for n, v in vars(module).items()
+                    if not n.startswith("_") and (inspect.isfunction(v) or inspect.isclass(v)) and v.__module__ == module.__name__]
+            pages[match[1]] = listed
+    return pages
+
+
+PAGES = api_pages()
+DOCUMENTED = sorted(f"{module}.{name}" for module, names in PAGES.items() for name in names)
+
+
+def members(path: str) -> list[str]:
+    """The public methods and properties that the class at ``path`` defines itself."""
+    module, _, name = path.rpartition(".")
+    cls = getattr(importlib.import_module(module), name)
+    if not inspect.isclass(cls) or issubclass(cls, BaseException):
+        return []
+    fields = set(getattr(cls, "__dataclass_fields__", ()))
+    return [f"{path}.{m}" for m, v in vars(cls).items()
+            if not m.startswith("_") and m not in fields
+            and (inspect.isfunction(v) or isinstance(v, (property, classmethod, staticmethod)))]
+
+
+MEMBERS = sorted(m for path in DOCUMENTED for m in members(path))
+
+
+def errors(path: str, checks: set[str]) -> list[str]:
+    found = numpydoc_validate.validate(path)["errors"]
+    return [f"{code}: {message}" for code, message in found if code in checks]
+
+
+@pytest.mark.parametrize("name", sorted(embolus._EXPORTS))
+def test_every_export_has_an_api_page(name):
+    module = f"embolus.{embolus._EXPORTS[name]}"
+    assert name in PAGES.get(module, []), f"embolus.{name}: add it to the :members: of docs/api/{module.split('.')[1]}.md"
+
+
+def test_api_pages_name_real_objects():
+    missing = [path for path in DOCUMENTED if not hasattr(importlib.import_module(path.rpartition(".")[0]), path.rpartition(".")[2])]
+    assert missing == []
+
+
+@pytest.mark.parametrize("path", DOCUMENTED)
+def test_public_name_has_a_numpydoc_docstring(path):
+    obj = getattr(importlib.import_module(path.rpartition(".")[0]), path.rpartition(".")[2])
+    if not callable(obj):  # a constant: documented by its comment (#:) on the API page
+        pytest.skip("not callable")
+    checks = ERROR_CHECKS if inspect.isclass(obj) and issubclass(obj, BaseException) else CHECKS
+    assert errors(path, checks) == []
+
+
+@pytest.mark.parametrize("path", MEMBERS)
+def test_public_member_has_a_numpydoc_docstring(path):
+    assert errors(path, MEMBER_CHECKS) == []
+
+
+def test_the_checks_can_fail(tmp_path, monkeypatch):
+    """The validator finds an undocumented parameter, a missing Returns and Examples, and a missing docstring."""
+    (tmp_path / "docs_probe.py").write_text('def f(x):\n    """Do it."""\n    return x\n\n\ndef g():\n    return 1\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        assert {e[:4] for e in errors("docs_probe.f", CHECKS)} == {"PR01", "RT01", "EX01"}
+        assert {e[:4] for e in errors("docs_probe.g", CHECKS)} == {"GL08"}
+    finally:
+        sys.modules.pop("docs_probe", None)
+
+
+@pytest.mark.parametrize("module", sorted(PAGES))
+def test_examples_run(module, tmp_path, monkeypatch):
+    """The examples of every documented module, as doctests, in a scratch folder."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    mod = importlib.import_module(module)
+    finder = doctest.DocTestFinder()
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    tests = [t for t in finder.find(mod, module) if t.examples]
+    for test in tests:
+        runner.run(test, out=lambda text: print(text, end=""))
+    result = runner.summarize(verbose=False)
+    assert result.failed == 0
+    assert result.attempted > 0 or not any(PAGES[module]), f"{module} has no examples"
+
+
+def test_scenario_table_has_every_field():
+    sys.path.insert(0, str(ROOT / "docs" / "_ext"))
+    try:
+        from embolus_docs import scenario_rows
+    finally:
+        sys.path.remove(str(ROOT / "docs" / "_ext"))
+    import dataclasses
+
+    rows = scenario_rows()
+    assert [r[0] for r in rows] == [f"``{f.name}``" for f in dataclasses.fields(embolus.Scenario)]
+    pressure = next(r for r in rows if r[0] == "``pressure``")
+    assert pressure[2:5] == ("``100.0``", "mmHg", "-1000 to 1000")
