@@ -115,11 +115,11 @@ def test_examples_run(module, tmp_path, monkeypatch):
     mod = importlib.import_module(module)
     finder = doctest.DocTestFinder()
     runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-    tests = [t for t in finder.find(mod, module) if t.examples]
-    for test in tests:
-        runner.run(test, out=lambda text: print(text, end=""))
+    report = []
+    for test in finder.find(mod, module):
+        runner.run(test, out=report.append)
     result = runner.summarize(verbose=False)
-    assert result.failed == 0
+    assert result.failed == 0, "".join(report)
     assert result.attempted > 0 or not any(PAGES[module]), f"{module} has no examples"
 
 

@@ -3,7 +3,7 @@
 Vessels are numbered in breadth-first order, so that the children of vessel ``v`` are
 the contiguous range ``child_start[v]:child_start[v + 1]`` and every child has a larger
 index than its parent. Vessel 0 is the root. Terminals (vessels with no children) are
-listed in depth-first order in :attr:`Tree.terminals`: that is the "tree order" of every
+listed in depth-first order in ``Tree.terminals``: that is the "tree order" of every
 per-terminal output, in which the terminals of any subtree are contiguous.
 """
 
@@ -97,15 +97,43 @@ def poiseuille_resistance(radius, length, viscosity=BLOOD_VISCOSITY):
 class Tree:
     """A rooted vessel tree in breadth-first order (see the module docs).
 
-    parent:      int32, parent of each vessel, -1 for the root.
-    child_start: int32, length n + 1: the children of v are child_start[v]:child_start[v + 1].
-    radius:      float64, m.
-    length:      float64, m.
-    viscosity:   Pa s.
-    ids:         each vessel's id in the file it came from: int64 whole numbers, or text labels
-                 (a NumPy str array, e.g. "L_MCA_M1"); None: its index.
-    start_mm, end_mm: float64 (n, 3), each vessel's end points in mm, as in its file (None: no
-                 geometry; it only sets directions for buoyancy, and drawings).
+    Build one with :meth:`from_parents` (any parent array), :func:`symmetric_tree`,
+    :func:`~embolus.treegen.asymmetric_tree` or :func:`~embolus.treefile.read_tree`. Lengths
+    are in metres here, as inside the engine; tree files are in mm.
+
+    Parameters
+    ----------
+    parent : numpy.ndarray of int32
+        Parent of each vessel, -1 for the root.
+    child_start : numpy.ndarray of int32
+        Length n + 1: the children of v are ``child_start[v]:child_start[v + 1]``.
+    radius : numpy.ndarray of float64
+        Radius of each vessel, m.
+    length : numpy.ndarray of float64
+        Length of each vessel, m.
+    viscosity : float
+        Blood viscosity, Pa s.
+    ids : numpy.ndarray, optional
+        Each vessel's id in the file it came from: int64 whole numbers, or text labels (a NumPy
+        str array, e.g. "L_MCA_M1"); None: its index.
+    start_mm, end_mm : numpy.ndarray of float64, optional
+        (n, 3): each vessel's end points in mm, as in its file (None: no geometry; it only sets
+        directions for buoyancy, and drawings).
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        Arrays of the wrong shapes.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from embolus import Tree
+    >>> t = Tree.from_parents([-1, 0, 0, 1, 1], radius=np.full(5, 1e-4), length=np.full(5, 1e-3))
+    >>> t.n_vessels, t.n_terminals, t.children(1)
+    (5, 3, array([3, 4]))
+    >>> t.depth()
+    array([0, 1, 1, 2, 2], dtype=int32)
     """
 
     parent: np.ndarray
@@ -142,20 +170,36 @@ class Tree:
 
     @property
     def n_vessels(self) -> int:
+        """Number of vessels."""
         return int(self.parent.shape[0])
 
     @property
     def n_terminals(self) -> int:
+        """Number of terminal vessels (end arterioles)."""
         return int(self.terminals.shape[0])
 
     def children(self, v: int) -> np.ndarray:
+        """The indices of the children of a vessel.
+
+        Parameters
+        ----------
+        v : int
+            Index of the vessel.
+
+        Returns
+        -------
+        numpy.ndarray
+            Its children's indices (empty for a terminal).
+        """
         return np.arange(self.child_start[v], self.child_start[v + 1])
 
     def is_terminal(self) -> np.ndarray:
+        """True for each vessel without children, (n,)."""
         return self.child_start[1:] == self.child_start[:-1]
 
     @property
     def has_geometry(self) -> bool:
+        """True when the tree has end points (``start_mm`` and ``end_mm``)."""
         return self.start_mm is not None and self.end_mm is not None
 
     def vessel_ids(self) -> np.ndarray:
@@ -177,9 +221,28 @@ class Tree:
     def from_parents(cls, parent, radius, length, viscosity=BLOOD_VISCOSITY, *, ids=None, start_mm=None, end_mm=None) -> "Tree":
         """Build a tree from any parent array (-1 marks the root); reorders into breadth-first order.
 
-        ``radius`` and ``length`` are in metres (SI, as inside the engine; tree files are in mm).
-        ``ids`` (one per vessel: whole numbers, or text labels) and the end points ``start_mm``/``end_mm`` (n, 3) are reordered
-        with the vessels; use :func:`breadth_first_order` to map indices otherwise.
+        ``ids`` and the end points are reordered with the vessels; ``embolus.tree.breadth_first_order``
+        maps indices otherwise.
+
+        Parameters
+        ----------
+        parent : array_like of int
+            Parent index of each vessel, -1 for the root.
+        radius : array_like of float
+            Radius of each vessel, m (SI, as inside the engine; tree files are in mm).
+        length : array_like of float
+            Length of each vessel, m.
+        viscosity : float
+            Blood viscosity, Pa s.
+        ids : array_like, optional
+            One per vessel: whole numbers, or text labels.
+        start_mm, end_mm : array_like of float, optional
+            (n, 3): each vessel's end points, mm.
+
+        Returns
+        -------
+        Tree
+            The tree in breadth-first order.
         """
         parent = np.asarray(parent, dtype=np.int64)
         order = breadth_first_order(parent)
@@ -295,7 +358,39 @@ def symmetric_tree(
     """The paper's symmetric bifurcating tree.
 
     Level i (0 = root) holds 2^i vessels of radius r_i = r_0 2^(-i/gamma) and length
-    lambda r_i (``length_ratio``). ``root_radius_mm`` in mm, ``viscosity`` in Pa s.
+    lambda r_i.
+
+    Parameters
+    ----------
+    levels : int
+        Number of levels L (2^L - 1 vessels, 2^(L-1) terminals; at most 30).
+    root_radius_mm : float
+        Radius r_0 of the root, mm.
+    gamma : float
+        Bifurcation exponent (Murray's law: 3).
+    length_ratio : float
+        Vessel length over radius, lambda.
+    viscosity : float
+        Blood viscosity, Pa s.
+
+    Returns
+    -------
+    Tree
+        The tree, in breadth-first order (lengths in m).
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        A value out of range, or a tree too large for the memory this process may use.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> t = embolus.symmetric_tree(levels=4)
+    >>> t.n_vessels, t.n_terminals
+    (15, 8)
+    >>> round(float(t.radius[0] / t.radius[1]) ** 3, 12)  # Murray's law: r_0^3 = 2 r_1^3
+    2.0
     """
     levels = check_int("levels", levels, 1)
     root_radius_mm = check_real("root_radius_mm", root_radius_mm, 0.0, strict_low=True)

@@ -28,13 +28,49 @@ LABELLED = 64
 @styled
 def plot_tree(tree, path, outputs: dict | None = None, *, color: str = "longest_no_flow", projection: str = "xz",
               cmap: str = "viridis", title: str | None = None, log: bool = False) -> Path:
-    """Draw every vessel as a line, width by radius, coloured by ``color``; write ``path`` (.png/.pdf/.svg).
+    """Draw every vessel as a line, width by radius, coloured by an output, and write the picture.
 
-    ``outputs`` are the per-vessel outputs of :func:`embolus.vessels.vessel_outputs` (needed
-    for every colour but radius and depth). A tree with end points is projected on
-    ``projection`` (x-z by default: up is up); a tree without them is drawn as an H-tree.
-    ``log``: a logarithmic colour scale (vessels at zero get the lowest colour). The root and
-    the terminals are named by their ids (labels from the tree file, else indices).
+    A tree with end points is projected on ``projection`` (x-z by default: up is up); a tree
+    without them is drawn as an H-tree. The root and the terminals are named by their ids
+    (labels from the tree file, else indices) on trees of up to 64 vessels.
+
+    Parameters
+    ----------
+    tree : Tree
+        The tree.
+    path : str or os.PathLike
+        The picture to write: .png, .pdf or .svg.
+    outputs : dict of numpy.ndarray, optional
+        Per-vessel outputs of :func:`embolus.vessels.vessel_outputs`, needed for every colour
+        but ``"radius"`` and ``"depth"``.
+    color : str
+        ``"longest_no_flow"``, ``"total_no_flow"``, ``"held_time"`` (shown in min), or another
+        key of ``embolus.tree_plot.COLORS``.
+    projection : str
+        ``"xz"``, ``"xy"`` or ``"yz"``.
+    cmap : str
+        A matplotlib colour map.
+    title : str, optional
+        The title (default: names the tree and the colour).
+    log : bool
+        A logarithmic colour scale (vessels at zero get the lowest colour).
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        An unknown colour or projection, a bad suffix, or a colour that needs ``outputs``.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> from embolus.tree_plot import plot_tree
+    >>> plot_tree(embolus.symmetric_tree(levels=4), "tree.png", color="radius").name
+    'tree.png'
     """
     from .fileio import check_output_path  # here, not above: the CLI's help reads COLORS without xarray
     from .vessels import end_points

@@ -38,7 +38,7 @@ SHOWN = 5  # rows named in one message
 
 
 class TreeFileError(InvalidValue):
-    """A tree file that cannot be read or is not a valid tree."""
+    """Raised for a tree file that cannot be read or is not a valid tree (a ValueError, one line)."""
 
 
 class _Rows:
@@ -270,7 +270,39 @@ def build(cols: dict, rows: _Rows, viscosity=BLOOD_VISCOSITY) -> Tree:
 
 
 def read_tree(path, viscosity=BLOOD_VISCOSITY) -> Tree:
-    """Read and validate a tree file: CSV, or JSON when the name ends in .json."""
+    """Read and validate a tree file: CSV, or JSON when the name ends in .json (docs/trees.md).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file: one row per vessel, ``id``, ``parent``, ``radius_mm``, ``length_mm`` and
+        optionally the end points ``x0_mm ... z1_mm``.
+    viscosity : float
+        Blood viscosity, Pa s.
+
+    Returns
+    -------
+    Tree
+        The tree in breadth-first order (lengths in m), with the file's ids and end points.
+
+    Raises
+    ------
+    TreeFileError
+        A missing, unreadable or invalid file (a cycle, two roots, a radius out of range...),
+        naming the file and the row.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> path = embolus.write_tree(embolus.symmetric_tree(levels=3), "tree.csv")
+    >>> t = embolus.read_tree(path)
+    >>> t.n_vessels, t.n_terminals
+    (7, 4)
+    >>> embolus.read_tree("missing.csv")
+    Traceback (most recent call last):
+    ...
+    embolus.treefile.TreeFileError: tree file 'missing.csv': no such file
+    """
     p = Path(path)
     if not p.is_file():
         raise TreeFileError(f"tree file {str(path)!r}: {'is a folder' if p.is_dir() else 'no such file'}")
@@ -325,7 +357,26 @@ def _columns(tree: Tree, quote) -> dict[str, list[str]]:
 
 
 def write_tree(tree: Tree, path) -> Path:
-    """Write ``tree`` as CSV, or as JSON when ``path`` ends in .json (atomically)."""
+    """Write a tree as CSV, or as JSON when ``path`` ends in .json, atomically.
+
+    Parameters
+    ----------
+    tree : Tree
+        The tree (lengths in m; the file holds mm).
+    path : str or os.PathLike
+        The file to write: .csv or .json.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> embolus.write_tree(embolus.symmetric_tree(levels=2), "two.json").name
+    'two.json'
+    """
     from .fileio import atomic_path, check_output_path
 
     path = check_output_path(path, SUFFIXES)

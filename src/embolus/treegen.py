@@ -41,9 +41,43 @@ def asymmetric_tree(
 ) -> Tree:
     """A bifurcating tree grown from the root until every terminal is no wider than the terminal radius.
 
-    A vessel branches while its radius exceeds ``terminal_radius_mm`` (mm, with a relative
-    tolerance of 1e-9); its larger child comes first. ``seed`` seeds the ratios when
-    ``spread`` > 0.
+    A vessel branches while its radius exceeds ``terminal_radius_mm`` (with a relative tolerance
+    of 1e-9) into two children whose radii follow Murray's law, r^3 = r_1^3 + r_2^3, with
+    r_2 = ``ratio`` r_1; its larger child comes first.
+
+    Parameters
+    ----------
+    ratio : float
+        Radius of the smaller child over the larger, in (0, 1] (1: symmetric).
+    spread : float
+        Random spread of the ratio at each bifurcation (0: every bifurcation has ``ratio``).
+    root_radius_mm : float
+        Radius of the root, mm.
+    terminal_radius_mm : float
+        Largest radius of a terminal vessel, mm (default: the paper's 9.84 um).
+    length_ratio : float
+        Vessel length over radius, lambda.
+    seed : int, optional
+        Seed of the ratios when ``spread`` > 0.
+    viscosity : float
+        Blood viscosity, Pa s.
+
+    Returns
+    -------
+    Tree
+        The tree in breadth-first order (lengths in m).
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        A value out of range, or a tree too deep or too large for memory.
+
+    Examples
+    --------
+    >>> from embolus.treegen import asymmetric_tree
+    >>> t = asymmetric_tree(0.8, root_radius_mm=0.1, terminal_radius_mm=0.03)
+    >>> t.n_terminals > 0, bool(t.radius.max() == t.radius[0])
+    (True, True)
     """
     ratio = check_real("ratio", ratio, 0.0, 1.0, strict_low=True)
     spread = check_real("spread", spread, 0.0, ratio, strict_high=True)

@@ -55,9 +55,32 @@ def _inherit(parent, own, longest, total):
 
 
 def vessel_outputs(tree, intervals: np.ndarray, dt: float) -> dict[str, np.ndarray]:
-    """Per vessel: held time, number of blockages, longest and total no-flow time (s).
+    """Per vessel: time held blocked, number of blockages, longest and total no-flow time.
 
-    ``intervals`` is the run's (vessel, first step, end step) array (``RunResult.intervals``).
+    Parameters
+    ----------
+    tree : Tree
+        The tree the run was on.
+    intervals : numpy.ndarray of int64
+        The run's (vessel, first step, end step) blockages, ``RunResult.intervals``.
+    dt : float
+        The run's time step, s.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        ``held_time``, ``blockages``, ``longest_no_flow`` and ``total_no_flow``, one value per
+        vessel (times in s).
+
+    Examples
+    --------
+    >>> import embolus
+    >>> from embolus.vessels import vessel_outputs
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> r = embolus.simulate(s, seed=1)
+    >>> out = vessel_outputs(embolus.symmetric_tree(7, 0.1), r.intervals, s.dt)
+    >>> sorted(out), out["longest_no_flow"].shape
+    (['blockages', 'held_time', 'longest_no_flow', 'total_no_flow'], (127,))
     """
     n = tree.n_vessels
     iv = np.asarray(intervals, dtype=np.int64).reshape(-1, 3)

@@ -50,7 +50,33 @@ def tree_polydata(tree, outputs: dict | None = None):
 
 
 def export_vtk(tree, path, outputs: dict | None = None) -> Path:
-    """Write ``tree`` (and the per-vessel ``outputs`` of :func:`embolus.vessels.vessel_outputs`) to a .vtp file."""
+    """Write a tree, with its per-vessel outputs, as VTK PolyData (.vtp) for ParaView.
+
+    Each vessel is a line cell with its radius, depth and id, and every array of ``outputs``
+    (s, as :func:`embolus.vessels.vessel_outputs` gives them). A tree without end points is laid
+    out flat as an H-tree. Needs pyvista (``pip install ".[vtk]"``).
+
+    Parameters
+    ----------
+    tree : Tree
+        The tree.
+    path : str or os.PathLike
+        The .vtp file to write (atomically).
+    outputs : dict of numpy.ndarray, optional
+        Per-vessel arrays, one value per vessel, by name.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> from embolus.vtk_export import export_vtk
+    >>> export_vtk(embolus.symmetric_tree(levels=3), "tree.vtp").name
+    'tree.vtp'
+    """
     path = check_output_path(path, (".vtp",))
     mesh = tree_polydata(tree, outputs)
     with atomic_path(path) as tmp:
