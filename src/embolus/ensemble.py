@@ -114,9 +114,53 @@ def run_ensemble(
 ) -> EnsembleResult:
     """Run ``members`` members of ``scenario``; results never depend on ``workers`` or ``client``.
 
-    With ``output`` (a .nc path), every ``checkpoint_every`` finished members are saved in
-    ``output.parts`` as they finish, and ``resume=True`` computes only the missing ones.
-    ``progress(done, total)`` is called as members finish.
+    Member k is seeded by child k of ``numpy.random.SeedSequence(seed)``, whichever process runs
+    it, so member k is ``simulate(scenario, seed=seed, member=k)``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The parameters of every member.
+    members : int
+        Number of members (the paper: 100).
+    seed : int, optional
+        Seed of the ensemble (None: fresh entropy, recorded in the result).
+    workers : int, optional
+        Local worker processes (default: all cores; 1 runs every member here, in order).
+    client : distributed.Client, optional
+        A Dask client to run on instead of local workers.
+    keep_terminals : bool
+        Keep every member's per-terminal no-flow times (memory: members x terminals).
+    output : str or os.PathLike, optional
+        A .nc file: every ``checkpoint_every`` finished members are kept in ``output.parts``.
+    resume : bool
+        Compute only the members missing from ``output``'s parts (the same bytes at the end).
+    checkpoint_every : int
+        Members per checkpoint part.
+    progress : callable, optional
+        ``progress(done, total)``, called as members finish.
+
+    Returns
+    -------
+    EnsembleResult
+        Every scalar per member, f(t) per member, its mean with a 95% band, and the table of
+        means, standard errors, minima and maxima (``.summary``).
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        Bad members, seed or workers, an output that is an input, or a ``resume`` of another run.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> ens = embolus.run_ensemble(s, members=4, seed=1, workers=1)
+    >>> ens.members, ens.summary["entered"]
+    (4, 60.0)
+    >>> one = embolus.simulate(s, seed=1, member=2).summary["t_clear_s"]
+    >>> float(ens.dataset["t_clear_s"][2]) == one
+    True
     """
     members, seed = check_study_args(scenario, members, seed)
     checkpoint_every = check_int("checkpoint_every", checkpoint_every, 1)

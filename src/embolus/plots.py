@@ -196,11 +196,41 @@ def timeseries_panel(ax, curves: list[dict], *, title: str | None = None, legend
 
 
 def map_panel(ax, r_mean, n_emboli, percent, *, title: str, vmax: float | None = None, log: bool = False):
-    """One sweep map: mean radius (mm) on x, number of emboli on y, % of terminals without flow as colour.
+    """One sweep map: mean radius on x, number of emboli on y, % of terminals without flow as colour.
 
-    ``percent`` has shape (len(r_mean), len(n_emboli)). Cells with no blockage are black.
-    ``log``: a logarithmic colour scale (from the smallest share above zero). Returns the
-    mappable (for a colour bar).
+    Cells with no blockage are black.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The axes to draw on.
+    r_mean : array_like of float
+        The mean radii, mm.
+    n_emboli : array_like of int
+        The numbers of emboli.
+    percent : array_like of float
+        Shape (len(r_mean), len(n_emboli)): % of terminals without flow.
+    title : str
+        The panel's title.
+    vmax : float, optional
+        The top of the colour scale, % (default: the largest value).
+    log : bool
+        A logarithmic colour scale (from the smallest share above zero).
+
+    Returns
+    -------
+    matplotlib.cm.ScalarMappable
+        The mappable, for a colour bar.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from embolus import plots
+    >>> fig = plots.new_figure()
+    >>> mappable = plots.map_panel(fig.subplots(), [0.1, 0.2], [100, 200], np.array([[0, 1], [2, 5]]),
+    ...                            title="% without flow")
+    >>> mappable.get_clim()
+    (0.0, 5.0)
     """
     import matplotlib as mpl
 
@@ -331,8 +361,32 @@ def run_timeseries(result):
 
 @styled
 def ensemble_timeseries(ds, pressure=None):
-    """Ensemble mean of f(t) with its 95% band (1.96 standard errors) and the members' 2.5-97.5% range;
-    the inlet pressure (``pressure``: (time_s, mmHg)) on a second axis when it varies."""
+    """Ensemble mean of f(t) with its 95% band and the members' 2.5-97.5% range.
+
+    The band is 1.96 standard errors; the inlet pressure is drawn on a second axis when it
+    varies.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        An ensemble's dataset (``EnsembleResult.dataset``).
+    pressure : tuple of numpy.ndarray, optional
+        ``(time_s, mmHg)``: the inlet pressure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> from embolus import plots
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> fig = plots.ensemble_timeseries(embolus.run_ensemble(s, members=3, seed=1, workers=1).dataset)
+    >>> fig.axes[0].get_ylabel()
+    'end arterioles with no flow (%)'
+    """
     fig = new_figure(figsize=(8.0, 4.4), layout="constrained")
     ax = fig.subplots()
     t = ds["time"].values / 60
@@ -390,7 +444,29 @@ def ensemble_curve(ds, label: str) -> dict:
 
 @styled
 def sweep_figure(ds, *, log: bool = False):
-    """A saved sweep: for each threshold, a map (two axes) or the mean share with standard-error bars (one axis)."""
+    """A saved sweep: per threshold, a map (two axes) or the mean share with standard-error bars (one axis).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A sweep's dataset (``SweepResult.dataset``).
+    log : bool
+        A logarithmic colour scale on maps.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel per threshold.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> from embolus import plots
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> sw = embolus.run_sweep(s, "pressure=50,100", members=2, seed=1, workers=1)
+    >>> len(plots.sweep_figure(sw.dataset).axes)  # thresholds 10, 60 and 120 min
+    3
+    """
     axes = json.loads(ds.attrs["axes"])
     names = [a[0] for a in axes]
     th = ds["threshold"].values
@@ -424,7 +500,27 @@ def sweep_figure(ds, *, log: bool = False):
 
 @styled
 def run_figure(ds):
-    """A saved run: f(t), with its last arrival and clear time."""
+    """A saved run: f(t), with its last arrival and clear time.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A run's dataset (``RunResult.dataset``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> from embolus import plots
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> fig = plots.run_figure(embolus.simulate(s, seed=1).dataset)
+    >>> fig.axes[0].get_xlabel()
+    'time (min)'
+    """
     fig = new_figure(figsize=(7.5, 4.2), layout="constrained")
     ax = fig.subplots()
     s = json.loads(ds.attrs["summary"])
@@ -480,8 +576,31 @@ def figure_from_data(ds, *, log: bool = False):
 
 @styled
 def sensitivity_figure(ds):
-    """A saved sensitivity analysis: per output, a bar per parameter (Sobol: S1 and ST; Morris: mu* and
-    sigma, scaled by the largest mu*), with error bars of the 95% confidence intervals SALib gives."""
+    """A saved sensitivity analysis: per output, a bar per parameter, with 95% confidence intervals.
+
+    Sobol: S1 and ST; Morris: mu* and sigma, scaled by the largest mu*; the intervals are
+    SALib's.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A sensitivity analysis's dataset (``SensitivityResult.dataset``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel per output.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> from embolus import plots
+    >>> s = embolus.Scenario(levels=6, root_radius=0.1, n_emboli=30, r_max=0.08, solubility=5.0)
+    >>> sa = embolus.run_sensitivity(s, ["buoyancy=0:1"], method="morris", samples=2, members=2,
+    ...                              seed=1, workers=1)
+    >>> len(plots.sensitivity_figure(sa.dataset).axes) >= len(sa.outputs)
+    True
+    """
     outputs = [str(o) for o in ds["output"].values]
     params = [str(p) for p in ds["param"].values]
     sobol = ds.attrs.get("method") == "sobol"
@@ -534,7 +653,32 @@ def output_label(name: str) -> str:
 def plot_dataset(ds, *, log: bool = False):
     """A figure for any saved run, ensemble, sweep, figure or sensitivity analysis, by its ``title`` attribute.
 
-    ``log``: a logarithmic colour scale on maps (sweeps over two axes, and figures).
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        The dataset of any result (``open_result(path).dataset``).
+    log : bool
+        A logarithmic colour scale on maps (sweeps over two axes, and figures).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure; matplotlib's global settings are left as they were.
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        A dataset that no embolus command wrote.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> from embolus import plots
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> path = embolus.simulate(s, seed=1).to_netcdf("run.nc")
+    >>> fig = plots.plot_dataset(embolus.open_result(path).dataset)
+    >>> plots.write(fig, "run.png")
+    'run.png'
     """
     title = ds.attrs.get("title", "")
     if title.startswith("embolus figure"):

@@ -129,8 +129,27 @@ def _scenario_dict(ds: xr.Dataset, name: str = "scenario") -> dict:
 class Result:
     """What every result has: ``dataset`` (xarray), ``summary`` (a dict), ``seed`` and ``to_netcdf``.
 
-    A result wraps its Dataset (composition, as xarray's accessors do); ``scenario`` is
-    rebuilt from the file's ``scenario`` attribute on first use when the result was read back.
+    A result wraps its Dataset (composition, as xarray's accessors do); ``scenario`` is rebuilt
+    from the file's ``scenario`` attribute on first use when the result was read back. Results
+    are made by the functions that run studies, or read with :func:`open_result`.
+
+    Parameters
+    ----------
+    dataset : xarray.Dataset
+        The result's data, with its attributes (seed, scenario, provenance).
+    scenario : Scenario, optional
+        The scenario, when known (else read from ``dataset`` on first use).
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> path = embolus.simulate(s, seed=1).to_netcdf("run.nc")
+    >>> back = embolus.open_result(path)
+    >>> type(back).__name__, back.seed, back.scenario == s
+    ('RunResult', 1, True)
+    >>> "numba" in back.provenance
+    True
     """
 
     title = ""
@@ -141,14 +160,17 @@ class Result:
 
     @property
     def dataset(self) -> xr.Dataset:
+        """The data of the result, an xarray Dataset."""
         return self._dataset
 
     @property
     def seed(self) -> int:
+        """The seed of the run or study."""
         return int(self.dataset.attrs["seed"])
 
     @property
     def scenario(self) -> Scenario:
+        """The scenario of the run or study."""
         if self._scenario is None:
             self._scenario = Scenario.from_dict(json.loads(self.dataset.attrs["scenario"]))
         return self._scenario
@@ -159,17 +181,41 @@ class Result:
         return read_provenance(self.dataset.attrs)
 
     def to_netcdf(self, path) -> Path:
-        """Write the whole dataset, with the parameters, seed and provenance as attributes."""
+        """Write the whole dataset, with the parameters, seed and provenance as attributes.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The .nc file to write (atomically).
+
+        Returns
+        -------
+        pathlib.Path
+            The path written.
+        """
         return write_netcdf(self.dataset, check_output_path(path, (".nc",)))
 
     @classmethod
     def check(cls, ds: xr.Dataset) -> None:
-        """Raise :class:`Problem` unless ``ds`` is a whole file of this kind."""
+        """Raise ``Problem`` unless a dataset is a whole file of this kind.
+
+        Parameters
+        ----------
+        ds : xarray.Dataset
+            The dataset read from a file.
+        """
         _seed(ds)
         _scenario_dict(ds)
 
     @classmethod
     def from_dataset(cls, ds: xr.Dataset) -> "Result":
+        """The result of a dataset read back (``check`` it first).
+
+        Parameters
+        ----------
+        ds : xarray.Dataset
+            The dataset.
+        """
         return cls(ds)
 
     def __repr__(self) -> str:
@@ -181,7 +227,32 @@ class RunResult(Result):
 
     ``dataset`` has the coordinate ``time`` (s) with ``blocked_fraction``, ``held`` and
     ``in_tree``, and the dimension ``terminal`` (tree order) with ``longest_no_flow`` and
-    ``total_no_flow`` (s). ``summary`` holds the scalar outputs, the seed and the version.
+    ``total_no_flow`` (s). ``summary`` holds the scalar outputs (shares as fractions, times in
+    s), the seed and the version. Made by :func:`~embolus.simulation.simulate`.
+
+    Parameters
+    ----------
+    dataset : xarray.Dataset or None
+        The data (None: built on first use from ``arrays``).
+    summary : dict
+        The scalar outputs.
+    scenario : Scenario, optional
+        The scenario.
+    intervals : numpy.ndarray, optional
+        The blockages, (vessel, first step, end step) per row.
+    arrays : dict, optional
+        The Dataset's contents, until it is built.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> r = embolus.simulate(s, seed=1)
+    >>> r.dataset["blocked_fraction"].dims, r.time[:3]
+    (('time',), array([0., 1., 2.]))
+    >>> df = r.dataset[["blocked_fraction", "held"]].to_dataframe()  # pandas
+    >>> list(df.columns), len(df) == r.summary["steps"]
+    (['blocked_fraction', 'held'], True)
     """
 
     title = "embolus run"
@@ -194,6 +265,7 @@ class RunResult(Result):
 
     @property
     def dataset(self) -> xr.Dataset:
+        """The data of the run, an xarray Dataset (built on first use)."""
         if self._dataset is None:
             import xarray as xr
 
@@ -219,8 +291,25 @@ class RunResult(Result):
 
     @classmethod
     def from_engine(cls, out, scenario, seed, member, arrival, version, *, pressure_mmhg=None, tree=None) -> "RunResult":
-        """The result of one engine run; ``pressure_mmhg`` (per step) is kept when it varies,
-        and the vessel ids of a tree file (``tree.ids``) label the terminals and blockages."""
+        """The result of one engine run; ``pressure_mmhg`` (per step) is kept when it varies.
+
+        Parameters
+        ----------
+        out : embolus.engine.EngineOutput
+            What the engine recorded.
+        scenario : Scenario
+            The scenario run.
+        seed, member : int
+            The run's seed and member.
+        arrival : numpy.ndarray
+            The emboli's arrival steps.
+        version : str
+            The version of embolus.
+        pressure_mmhg : numpy.ndarray, optional
+            The inlet pressure at each step, mmHg.
+        tree : Tree, optional
+            The tree, for its labels.
+        """
         dt = scenario.dt
         longest_s = out.longest_steps * dt
         total_s = out.total_steps * dt
@@ -241,6 +330,13 @@ class RunResult(Result):
 
     @classmethod
     def check(cls, ds: xr.Dataset) -> None:
+        """Raise ``Problem`` unless a dataset is a whole run file.
+
+        Parameters
+        ----------
+        ds : xarray.Dataset
+            The dataset read from a file.
+        """
         _need(ds, SERIES, ("time",))
         super().check(ds)
         summary = _json_attr(ds, "summary")
@@ -264,6 +360,13 @@ class RunResult(Result):
 
     @classmethod
     def from_dataset(cls, ds: xr.Dataset) -> "RunResult":
+        """The run of a dataset read back.
+
+        Parameters
+        ----------
+        ds : xarray.Dataset
+            The dataset.
+        """
         intervals = intervals_of(ds) if all(n in ds.variables for n in BLOCKAGES) else None
         return cls(ds, json.loads(ds.attrs["summary"]), None, intervals)
 
@@ -291,11 +394,23 @@ class RunResult(Result):
         return self._values("total_no_flow")
 
     def series(self, name: str) -> np.ndarray:
-        """One recorded series per step: ``blocked_fraction``, ``held`` or ``in_tree``."""
+        """One recorded series per step.
+
+        Parameters
+        ----------
+        name : str
+            ``"blocked_fraction"``, ``"held"`` or ``"in_tree"``.
+        """
         return self._values(name)
 
     def to_csv(self, path) -> Path:
-        """Write the time series: time_s, blocked_fraction, held, in_tree; the attributes in '#' lines."""
+        """Write the time series: time_s, blocked_fraction, held, in_tree; the attributes in '#' lines.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The .csv file to write (atomically); ``pandas.read_csv(path, comment="#")`` reads it.
+        """
         path = check_output_path(path, (".csv",))
         ds = self.dataset
         with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
@@ -311,7 +426,13 @@ class RunResult(Result):
         return path
 
     def save(self, path) -> Path:
-        """Write to .nc or .csv by the file's suffix."""
+        """Write to .nc or .csv by the file's suffix.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file to write.
+        """
         return self.to_netcdf(path) if Path(path).suffix.lower() == ".nc" else self.to_csv(path)
 
     def __repr__(self) -> str:
@@ -344,8 +465,31 @@ def _stats(x: np.ndarray) -> dict:
 
 
 class EnsembleResult(Result):
-    """An ensemble: ``dataset`` (dims member, time), ``table`` (mean, stderr, min, max of every
-    scalar) and ``summary`` (the means under a run's key names, the other statistics beside them)."""
+    """An ensemble: ``dataset`` (dims member, time), ``table`` and ``summary``.
+
+    ``table`` has the mean, stderr, min and max of every scalar; ``summary`` the means under a
+    run's key names, with the other statistics beside them. Made by
+    :func:`~embolus.ensemble.run_ensemble`.
+
+    Parameters
+    ----------
+    dataset : xarray.Dataset
+        Every scalar per member, f(t) per member, ``mean_blocked_fraction`` and its band.
+    scenario : Scenario, optional
+        The scenario (else read from ``dataset``).
+    seed : int, optional
+        The seed (else read from ``dataset``).
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> ens = embolus.run_ensemble(s, members=3, seed=1, workers=1)
+    >>> sorted(ens.table)
+    ['max', 'mean', 'min', 'stderr']
+    >>> ens.dataset["mean_blocked_fraction"].dims
+    ('time',)
+    """
 
     title = "embolus ensemble"
 
@@ -354,6 +498,7 @@ class EnsembleResult(Result):
 
     @property
     def members(self) -> int:
+        """Number of members."""
         return int(self.dataset.sizes["member"])
 
     @functools.cached_property
@@ -369,6 +514,13 @@ class EnsembleResult(Result):
 
     @classmethod
     def check(cls, ds: xr.Dataset) -> None:
+        """Raise ``Problem`` unless a dataset is a whole ensemble file.
+
+        Parameters
+        ----------
+        ds : xarray.Dataset
+            The dataset read from a file.
+        """
         _need(ds, (*SCALARS, "over_threshold", "blocked_fraction", *BAND), ("member", "time", "threshold"))
         super().check(ds)
 
@@ -381,8 +533,30 @@ class Axis(NamedTuple):
 
 
 class SweepResult(Result):
-    """A sweep: ``dataset`` with the swept parameters as dimensions, ``axes``, and ``summary``
-    (the axes, seed, members and version, and per cell the table of :class:`EnsembleResult`)."""
+    """A sweep: ``dataset`` with the swept parameters as dimensions, ``axes``, and ``summary``.
+
+    ``summary`` holds the axes, seed, members and version, and per cell the table of an
+    :class:`EnsembleResult`. Made by :func:`~embolus.sweep.run_sweep`.
+
+    Parameters
+    ----------
+    dataset : xarray.Dataset
+        Every scalar per cell and member, ``over_threshold_mean`` and the mean f(t).
+    axes : list of embolus.sweep.Axis, optional
+        The axes (else read from ``dataset``).
+    seed : int, optional
+        The seed (else read from ``dataset``).
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> sw = embolus.run_sweep(s, "r_mean=0.02:0.04:3", members=2, seed=1, workers=1)
+    >>> sw.dataset["over_threshold_mean"].sel(threshold=600.0).shape  # threshold in s
+    (3,)
+    >>> len(sw.cell_tables())
+    3
+    """
 
     title = "embolus sweep"
 
@@ -405,6 +579,13 @@ class SweepResult(Result):
 
     @classmethod
     def check(cls, ds: xr.Dataset) -> None:
+        """Raise ``Problem`` unless a dataset is a whole sweep file.
+
+        Parameters
+        ----------
+        ds : xarray.Dataset
+            The dataset read from a file.
+        """
         axes = _json_attr(ds, "axes", list)
         if not axes or not all(isinstance(a, list) and len(a) == 2 and isinstance(a[0], str) and isinstance(a[1], list)
                                for a in axes):
@@ -417,16 +598,34 @@ class SweepResult(Result):
 
 
 class FigureResult(Result):
-    """The plotted numbers of one of the paper's figures (``figureN.nc``); :func:`embolus.figures.draw` redraws it."""
+    """The plotted numbers of one of the paper's figures (``figureN.nc``).
+
+    ``embolus figure N`` writes it; :func:`~embolus.plots.plot_dataset` redraws it.
+
+    Parameters
+    ----------
+    dataset : xarray.Dataset
+        The figure's series and maps.
+    scenario : None
+        Unused: a figure has one scenario per panel (``summary["series_scenarios"]``).
+
+    Examples
+    --------
+    >>> import embolus
+    >>> embolus.FigureResult.title
+    'embolus figure'
+    """
 
     title = "embolus figure"
 
     @property
     def number(self) -> int:
+        """The figure's number in the paper (3 to 7)."""
         return int(self.dataset.attrs["title"].split()[-1])
 
     @property
     def scenario(self):
+        """Not one scenario: a figure has one per panel (AttributeError)."""
         raise AttributeError("a figure has one scenario per panel: see summary['series_scenarios'] and ['map_scenarios']")
 
     @functools.cached_property
@@ -439,6 +638,13 @@ class FigureResult(Result):
 
     @classmethod
     def check(cls, ds: xr.Dataset) -> None:
+        """Raise ``Problem`` unless a dataset is a whole figure file.
+
+        Parameters
+        ----------
+        ds : xarray.Dataset
+            The dataset read from a file.
+        """
         _seed(ds)
         if not ds.attrs["title"].split()[-1].isdigit():
             raise Problem("its title names no figure number")
@@ -464,22 +670,44 @@ def _finite_or_none(x) -> float | None:
 
 
 class SensitivityResult(Result):
-    """A global sensitivity analysis (:func:`embolus.sensitivity.run_sensitivity`): ``dataset`` with the
-    dimensions ``param``, ``output`` and ``point`` (the design, each point's mean values and their
-    within-point variance, the noise share, SALib's indices), and ``summary`` (the indices as a dict)."""
+    """A global sensitivity analysis, made by :func:`~embolus.sensitivity.run_sensitivity`.
+
+    ``dataset`` has the dimensions ``param``, ``output`` and ``point`` (the design, each point's
+    mean values and their within-point variance, the noise share, SALib's indices), and
+    ``summary`` the indices as a dict.
+
+    Parameters
+    ----------
+    dataset : xarray.Dataset
+        The design, the values and the indices.
+    scenario : Scenario, optional
+        The base scenario (else read from ``dataset``).
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=6, root_radius=0.1, n_emboli=30, r_max=0.08, solubility=5.0)
+    >>> sa = embolus.run_sensitivity(s, ["buoyancy=0:1"], method="morris", samples=2, members=2,
+    ...                              seed=1, workers=1)
+    >>> sa.params, "peak_blocked_fraction" in sa.outputs
+    (['buoyancy'], True)
+    """
 
     title = "embolus sensitivity"
 
     @property
     def method(self) -> str:
+        """``"sobol"`` or ``"morris"``."""
         return self.dataset.attrs["method"]
 
     @property
     def params(self) -> list[str]:
+        """The names of the parameters varied."""
         return [str(p) for p in self.dataset["param"].values]
 
     @property
     def outputs(self) -> list[str]:
+        """The names of the outputs analysed."""
         return [str(o) for o in self.dataset["output"].values]
 
     @functools.cached_property
@@ -527,6 +755,13 @@ class SensitivityResult(Result):
 
     @classmethod
     def check(cls, ds: xr.Dataset) -> None:
+        """Raise ``Problem`` unless a dataset is a whole sensitivity file.
+
+        Parameters
+        ----------
+        ds : xarray.Dataset
+            The dataset read from a file.
+        """
         method = ds.attrs.get("method")
         if method not in SENSITIVITY_INDICES:
             raise Problem("its 'method' attribute is not sobol or morris")
@@ -579,8 +814,32 @@ def read_csv_dataset(path: Path) -> xr.Dataset:
 
 
 def open_result(path) -> Result:
-    """Read any file embolus wrote (a run as .nc or .csv, an ensemble, a sweep, a figure's data)
-    back as its own result type, checked; InvalidValue in one line naming what is wrong."""
+    """Read back any file embolus wrote, as its own result type, checked.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A run (.nc or .csv), an ensemble, a sweep, a sensitivity analysis or a ``figureN.nc``.
+
+    Returns
+    -------
+    Result
+        A :class:`RunResult`, :class:`EnsembleResult`, :class:`SweepResult`,
+        :class:`SensitivityResult` or :class:`FigureResult`, with the same summary and seed.
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        A missing, damaged or foreign file, in one line that says what is wrong.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> r = embolus.simulate(s, seed=1)
+    >>> embolus.open_result(r.to_csv("run.csv")).summary == r.summary
+    True
+    """
     p = Path(path)
     if p.suffix.lower() == ".csv":
         if not p.is_file():

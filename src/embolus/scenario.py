@@ -378,8 +378,13 @@ class Scenario:
         return self.root_radius * 2.0 ** (-(self.levels - 1) / self.gamma)
 
     def memory_bound(self, members: int = 1) -> int:
-        """Bytes a run of this scenario needs at most (its tree, steps and emboli), and the
-        records of ``members`` members kept by a study."""
+        """Bytes a run of this scenario needs at most, and the records of ``members`` members of a study.
+
+        Parameters
+        ----------
+        members : int
+            Members whose records a study keeps.
+        """
         from .tree import BYTES_PER_EMBOLUS, BYTES_PER_STEP, BYTES_PER_VESSEL
 
         steps = self.step_bound()
@@ -388,8 +393,18 @@ class Scenario:
         return int(one + kept)
 
     def check_resources(self, members: int = 1, what: str = "a run") -> None:
-        """Raise InvalidValue when a run (and ``members`` members' records) cannot fit in the memory
-        this process may use (free memory, the address-space limit and the cgroup's limit)."""
+        """Raise InvalidValue when a run (and ``members`` members' records) cannot fit in memory.
+
+        The memory is what this process may use: free memory, the address-space limit and the
+        cgroup's limit.
+
+        Parameters
+        ----------
+        members : int
+            Members whose records a study keeps.
+        what : str
+            What the message calls the run.
+        """
         from .tree import check_bytes
 
         tree = f"a {self.levels}-level tree" if self.tree is None else f"tree {self.tree!r}"
@@ -419,6 +434,7 @@ class Scenario:
 
     @property
     def n_vessels(self) -> int:
+        """Number of vessels of the scenario's tree."""
         if self.tree is not None:
             from .treefile import load_cached
 
@@ -426,15 +442,30 @@ class Scenario:
         return 2**self.levels - 1
 
     def replace(self, **changes) -> "Scenario":
-        """A copy with ``changes``; ``r_mean=x`` means radii uniform on [0, 2x]."""
+        """A validated copy with changes; ``r_mean=x`` means radii uniform on [0, 2x].
+
+        Parameters
+        ----------
+        **changes
+            Parameter names and their new values (and the presets ``r_mean``, ``sizes``, ``gas``).
+        """
         return dataclasses.replace(self, **_expand(changes))
 
     def to_dict(self) -> dict:
+        """Every field by name, tuples as lists (as a config file or a result's attributes hold them)."""
         return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
 
     @classmethod
     def from_dict(cls, values: dict, base: "Scenario | None" = None) -> "Scenario":
-        """Build from a mapping of parameter names (as in a config file); rejects unknown names."""
+        """Build from a mapping of parameter names (as in a config file); rejects unknown names.
+
+        Parameters
+        ----------
+        values : dict
+            Parameter names and values.
+        base : Scenario, optional
+            The scenario to change (default: the paper's).
+        """
         for key in values:
             check_name(key)
         return (base or cls()).replace(**values)

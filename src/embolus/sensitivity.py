@@ -46,7 +46,7 @@ CONF_LEVEL = 0.95
 
 
 class NoisyIndices(UserWarning):
-    """The Monte-Carlo noise of the point values is too large a share of their variance."""
+    """Warned when the Monte-Carlo noise of the points is too large a share of their variance."""
 
 
 class Param(NamedTuple):
@@ -181,13 +181,56 @@ def run_sensitivity(
     resume: bool = False,
     progress=None,
 ) -> SensitivityResult:
-    """Sobol or Morris indices of every output for ``params`` (specs ``NAME=LOW:HIGH`` or :class:`Param`).
+    """Sobol or Morris sensitivity indices of every output over ranges of parameters (SALib).
 
-    Sobol: ``samples`` N gives N (2D + 2) points (Saltelli, with S2); Morris: N trajectories
-    of D + 1 points. Every point is an ensemble of ``members`` (see the module). Every range
-    and every point's scenario is checked before anything runs. With ``output`` (a .nc path)
-    each finished point is kept in ``output.parts``, and ``resume=True`` computes only the
-    missing ones. ``progress(members_done, members_total, points_done, points_total)``.
+    Sobol: ``samples`` N gives N (2D + 2) points (Saltelli, with S1, ST and S2); Morris: N
+    trajectories of D + 1 points (mu*, sigma). Every point is an ensemble of ``members``,
+    seeded as :func:`~embolus.ensemble.run_ensemble` seeds it. Every range and every point's
+    scenario is checked before anything runs. Needs SALib (``pip install ".[sensitivity]"``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The base parameters.
+    params : list of str
+        The ranges, ``"NAME=LOW:HIGH"`` or ``"NAME=log:LOW:HIGH"`` (log-uniform), in the
+        parameter's unit (the Scenario table); any numeric parameter, and ``r_mean``.
+    method : str
+        ``"sobol"`` or ``"morris"``.
+    samples : int
+        N, the base sample size (Sobol) or trajectories (Morris).
+    members : int
+        Members per design point.
+    seed : int, optional
+        Seed (None: fresh entropy, recorded in the result).
+    workers, client
+        Where it runs, as for :func:`~embolus.ensemble.run_ensemble`.
+    output : str or os.PathLike, optional
+        A .nc file: each finished point is kept in ``output.parts``.
+    resume : bool
+        Compute only the missing points of ``output``.
+    progress : callable, optional
+        ``progress(members_done, members_total, points_done, points_total)``.
+
+    Returns
+    -------
+    SensitivityResult
+        The indices of every output with their 95% intervals, and the share of each output's
+        variance that is Monte-Carlo noise (``.summary``).
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        An unknown parameter, LOW >= HIGH, or a range outside the parameter's valid values.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=6, root_radius=0.1, n_emboli=30, r_max=0.08, solubility=5.0)
+    >>> sa = embolus.run_sensitivity(s, ["stiction=5:20", "buoyancy=0:1"], method="morris",
+    ...                              samples=2, members=2, seed=1, workers=1)
+    >>> sa.method, sa.params
+    ('morris', ['stiction', 'buoyancy'])
     """
     members, seed = check_study_args(scenario, members, seed)
     check_choice("method", method, METHODS)

@@ -119,11 +119,53 @@ def run_sweep(
     resume: bool = False,
     progress=None,
 ) -> SweepResult:
-    """Sweep one or two axes (specs as for the CLI, or :class:`Axis`); each cell an ensemble of ``members``.
+    """Sweep one or two parameters; each cell is an ensemble of ``members`` with the same seed.
 
-    With ``output`` (a .nc path) each finished cell is saved in ``output.parts`` at once,
-    and ``resume=True`` computes only the unfinished cells. ``progress(members_done,
-    members_total, cells_done, cells_total)`` is called as members finish.
+    Every cell uses the same seed (common random numbers), so a cell is exactly
+    :func:`~embolus.ensemble.run_ensemble` of its scenario with that seed.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The base parameters.
+    x : str or embolus.sweep.Axis
+        The first axis, as for the CLI: ``"NAME=START:STOP:NUM"`` (NUM points, both ends
+        included) or ``"NAME=V1,V2,..."``; ``r_mean=x`` means radii uniform on [0, 2x] (mm).
+    y : str or embolus.sweep.Axis, optional
+        The second axis.
+    members : int
+        Members per cell.
+    seed : int, optional
+        Seed of every cell (None: fresh entropy, recorded in the result).
+    workers, client
+        Where it runs, as for :func:`~embolus.ensemble.run_ensemble`.
+    output : str or os.PathLike, optional
+        A .nc file: each finished cell is kept in ``output.parts`` at once.
+    resume : bool
+        Compute only the unfinished cells of ``output``.
+    progress : callable, optional
+        ``progress(members_done, members_total, cells_done, cells_total)``.
+
+    Returns
+    -------
+    SweepResult
+        The swept parameters as dimensions, every scalar per member, ``over_threshold_mean``
+        (the maps) and the mean f(t) with its band; ``.summary["cells"]`` has each cell's table.
+
+    Raises
+    ------
+    embolus.validation.InvalidValue
+        An unknown parameter, a bad axis, a cell whose scenario is invalid, or too many cells.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> s = embolus.Scenario(levels=7, root_radius=0.1, n_emboli=60, r_max=0.08, solubility=5.0)
+    >>> sw = embolus.run_sweep(s, "pressure=50,100", members=2, seed=1, workers=1)
+    >>> [cell["pressure"] for cell in sw.summary["cells"]]
+    [50.0, 100.0]
+    >>> sw.dataset["over_threshold_mean"].dims
+    ('pressure', 'threshold')
     """
     members, seed = check_study_args(scenario, members, seed)
     axes = [a if isinstance(a, Axis) else parse_axis(a) for a in (x, y) if a is not None]

@@ -9,7 +9,18 @@ from typing import NamedTuple
 
 
 class InvalidValue(ValueError):
-    """A parameter with a value outside what is allowed."""
+    """A parameter with a value outside what is allowed (a ValueError whose one line names it).
+
+    Examples
+    --------
+    >>> import embolus
+    >>> from embolus.validation import InvalidValue
+    >>> try:
+    ...     embolus.Scenario(n_emboli=0)
+    ... except InvalidValue as exc:
+    ...     print(exc)
+    n_emboli = 0: must be a whole number >= 1 and <= 10000000 (Doppler counts of a whole operation reach 10^4 to 10^5)
+    """
 
 
 class InvalidType(TypeError):
