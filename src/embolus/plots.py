@@ -536,7 +536,7 @@ def run_figure(ds):
 
 @styled
 def figure_from_data(ds, *, log: bool = False):
-    """One of the paper's figures from its saved data (``figureN.nc``, written by :func:`embolus.figures.make`)."""
+    """One of the paper's figures from its saved data (``figureN.nc``, written by ``embolus.figures.make``)."""
     n = int(ds.attrs["title"].split()[-1])
     series_labels = json.loads(ds.attrs["series_labels"])
     map_labels = json.loads(ds.attrs["map_labels"])

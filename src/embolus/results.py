@@ -2,7 +2,7 @@
 
 Every result holds an xarray ``dataset``, its ``summary`` (a dict), its ``seed`` and
 ``to_netcdf(path)``; :func:`open_result` reads any file embolus wrote back as its own type.
-Writing files, atomically and with provenance, is :mod:`embolus.fileio`'s job.
+Writing files, atomically and with provenance, is ``embolus.fileio``'s job.
 """
 
 from __future__ import annotations
@@ -536,7 +536,7 @@ class SweepResult(Result):
     """A sweep: ``dataset`` with the swept parameters as dimensions, ``axes``, and ``summary``.
 
     ``summary`` holds the axes, seed, members and version, and per cell the table of an
-    :class:`EnsembleResult`. Made by :func:`~embolus.sweep.run_sweep`.
+    :class:`~embolus.results.EnsembleResult`. Made by :func:`~embolus.sweep.run_sweep`.
 
     Parameters
     ----------

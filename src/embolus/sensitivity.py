@@ -1,7 +1,7 @@
 """Global sensitivity analysis: which parameters, jointly, drive the outputs (SALib, on the study runner).
 
 Every design point of a Sobol (Saltelli sampling) or Morris design is a part of the study
-runner (:mod:`embolus.study`): an ensemble of ``members`` runs of that point's scenario,
+runner (``embolus.study``): an ensemble of ``members`` runs of that point's scenario,
 member k seeded by child k of ``SeedSequence(seed)`` exactly as ``run_ensemble(point, M,
 seed)``, so points are checkpointed, resumable and independent of the workers. A point's
 value of each output is the mean over its members; SALib analyses those means.
