@@ -9,7 +9,6 @@ import dataclasses
 import inspect
 
 from docutils import nodes
-from docutils.statemachine import StringList
 from numpydoc.docscrape import NumpyDocString
 from sphinx.util.docutils import SphinxDirective
 
@@ -46,16 +45,31 @@ class ScenarioTable(SphinxDirective):
     """The table of every Scenario field."""
 
     has_content = False
+    header = ("field", "type", "default", "unit", "allowed", "meaning")
+    widths = (12, 10, 10, 8, 12, 48)
+
+    def _row(self, cells) -> nodes.row:
+        row = nodes.row()
+        for cell in cells:
+            entry = nodes.entry()
+            children, messages = self.state.inline_text(cell, self.lineno)
+            entry += nodes.paragraph("", "", *children)
+            entry += messages
+            row += entry
+        return row
 
     def run(self):
-        header = ("field", "type", "default", "unit", "allowed", "meaning")
-        lines = [".. list-table::", "   :header-rows: 1", "   :widths: 12 10 12 8 12 46", ""]
-        for row in [header, *scenario_rows()]:
-            lines.append(f"   * - {row[0]}")
-            lines.extend(f"     - {cell}" if cell else "     -" for cell in row[1:])
-        node = nodes.container()
-        self.state.nested_parse(StringList(lines, source="embolus_docs"), self.content_offset, node)
-        return node.children
+        table = nodes.table(classes=["scenario-table"])
+        group = nodes.tgroup(cols=len(self.header))
+        table += group
+        group.extend(nodes.colspec(colwidth=w) for w in self.widths)
+        head = nodes.thead()
+        head += self._row(self.header)
+        body = nodes.tbody()
+        body.extend(self._row(r) for r in scenario_rows())
+        group += head
+        group += body
+        return [table]
 
 
 def setup(app):

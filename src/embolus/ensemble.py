@@ -1,6 +1,6 @@
 """Ensembles: many runs of one scenario, member k seeded by child k of ``SeedSequence(seed)``.
 
-:func:`run_ensemble` returns an :class:`EnsembleResult`: an xarray Dataset with the
+:func:`run_ensemble` returns an :class:`~embolus.results.EnsembleResult`: an xarray Dataset with the
 dimensions ``member`` and ``time``, every scalar output per member, f(t) per member, and
 the ensemble mean of f(t) with its 95% confidence band. Per-terminal arrays are reduced
 in each member (to the shares over the thresholds) and kept only with

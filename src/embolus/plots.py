@@ -1,10 +1,10 @@
 """Pictures of runs, ensembles, sweeps and the paper's figures, in the paper's style (matplotlib).
 
 Every function returns a matplotlib Figure (or draws on a given Axes) and never shows it:
-the caller saves (:func:`save`) or shows. Plots take a tree; they never build one. They do
-not touch matplotlib's global settings: the house style (:data:`STYLE`) is applied inside
+the caller saves (``save``) or shows. Plots take a tree; they never build one. They do
+not touch matplotlib's global settings: the house style (``STYLE``) is applied inside
 each function with ``rc_context``, and figures are made without pyplot unless
-:func:`interactive` asked for windows. Colours are the Okabe-Ito palette, safe for
+``interactive`` asked for windows. Colours are the Okabe-Ito palette, safe for
 colour-blind readers; maps use cividis, with cells that saw no blockage drawn black, as in
 the paper. Titles name the scenario and a short seed; the full seed and scenario go into
 the picture's metadata (``Title`` of the PNG or PDF) through the figure's label.

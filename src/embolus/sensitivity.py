@@ -6,7 +6,7 @@ member k seeded by child k of ``SeedSequence(seed)`` exactly as ``run_ensemble(p
 seed)``, so points are checkpointed, resumable and independent of the workers. A point's
 value of each output is the mean over its members; SALib analyses those means.
 
-Outputs (:func:`output_names`): the peak blocked share, the time-integral of the blocked
+Outputs (``output_names``): the peak blocked share, the time-integral of the blocked
 share, the share over each threshold (``over_threshold_600`` for 10 min) and the washout.
 A censored washout (the run stopped at ``t_max`` with emboli held) is NaN; a point's washout
 is the mean over its uncensored members, and when a point has none the washout's indices
@@ -15,7 +15,7 @@ are NaN (with a warning).
 Noise: a point's mean carries Monte-Carlo noise of variance s^2 / M (s^2 the variance over
 its members). ``noise_share`` is the mean of s^2 / M over the points divided by the variance
 of the point values across the design. An inert parameter gets a total index of about that
-share, so above :data:`NOISE_LIMIT` the indices cannot tell a weak parameter from noise.
+share, so above ``NOISE_LIMIT`` the indices cannot tell a weak parameter from noise.
 """
 
 from __future__ import annotations

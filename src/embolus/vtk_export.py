@@ -1,7 +1,7 @@
 """A run's per-vessel outputs on its tree as VTK PolyData (.vtp) for ParaView, through pyvista.
 
 Each vessel is a line of two points of its own: from its file's end points (mm), or from the
-2-D H-tree layout of :func:`embolus.vessels.h_tree_layout` for a tree without geometry.
+2-D H-tree layout of ``embolus.vessels.h_tree_layout`` for a tree without geometry.
 """
 
 from __future__ import annotations
