@@ -46,7 +46,6 @@ suppress_warnings = ["myst.header"]
 # autodoc + numpydoc: types are written in the docstrings, not repeated from the annotations
 autodoc_typehints = "none"
 autodoc_member_order = "bysource"
-autodoc_default_options = {"show-inheritance": False}
 numpydoc_show_class_members = False
 numpydoc_xref_param_type = False
 numpydoc_attributes_as_param_list = False
@@ -68,6 +67,7 @@ html_static_path = ["_static"]
 html_css_files = ["embolus.css"]
 html_theme_options = {
     "navigation_with_keys": False,
+    "header_links_before_dropdown": 4,
     "show_toc_level": 2,
     "footer_start": ["copyright"],
     "footer_end": ["sphinx-version"],
