@@ -273,6 +273,39 @@ def test_asymmetric_generator_with_ratio_one_is_the_symmetric_tree():
     assert TERMINAL_RADIUS_MM == pytest.approx(0.00984, rel=1e-3)
 
 
+DERIVED = ("resistance", "n_terminals_below", "terminals", "max_depth", "max_children")
+
+
+@pytest.mark.parametrize("levels", [1, 2, 3, 9])
+def test_symmetric_tree_closed_form_equals_the_structure_derived_from_its_arrays(levels):
+    sym = symmetric_tree(levels, 0.3)
+    generic = Tree(sym.parent.copy(), sym.child_start.copy(), sym.radius.copy(), sym.length.copy(), sym.viscosity)
+    # by hand, too: level i holds 2^i vessels, each with 2^(levels-1-i) terminals below
+    assert sym.n_vessels == 2**levels - 1 and sym.max_depth == levels - 1
+    assert sym.parent[0] == -1 and all(sym.parent[v] == (v - 1) // 2 for v in range(1, sym.n_vessels))
+    assert sym.n_terminals_below[0] == 2 ** (levels - 1)
+    for name in DERIVED:
+        x, y = getattr(sym, name), getattr(generic, name)
+        assert np.array_equal(x, y) and np.asarray(x).dtype == np.asarray(y).dtype, name
+
+
+def test_from_parents_of_a_shuffled_labelling_equals_the_ordered_tree():
+    tree = asymmetric_tree(0.7, spread=0.2, root_radius_mm=0.1, terminal_radius_mm=0.02, seed=5)
+    perm = np.random.default_rng(1).permutation(tree.n_vessels)
+    perm = np.concatenate(([0], perm[perm != 0]))  # the root keeps its place; every other vessel moves
+    where = np.empty_like(perm)
+    where[perm] = np.arange(perm.shape[0])
+    parent = np.where(tree.parent[perm] >= 0, where[np.maximum(tree.parent[perm], 0)], -1)
+    again = Tree.from_parents(parent, tree.radius[perm], tree.length[perm])
+    assert np.array_equal(np.sort(again.radius), np.sort(tree.radius))
+    assert again.n_terminals == tree.n_terminals and again.max_depth == tree.max_depth
+    assert np.all(again.parent[1:] < np.arange(1, again.n_vessels)) and np.all(np.diff(again.parent[1:]) >= 0)
+    for v in range(1, again.n_vessels):  # Murray's law holds for the rebuilt parents
+        kids = again.children(v)
+        if kids.shape[0]:
+            assert np.sum(again.radius[kids] ** 3) == pytest.approx(again.radius[v] ** 3, rel=1e-12)
+
+
 def test_make_tree_command(tmp_path, capsys):
     out = tmp_path / "a.csv"
     assert main(["make-tree", "--asymmetry", "0.8", "--root-radius", "0.1", "--terminal-radius", "0.02", "--out", str(out)]) == 0

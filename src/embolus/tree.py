@@ -10,7 +10,7 @@ per-terminal output, in which the terminals of any subtree are contiguous.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 
 import numpy as np
 
@@ -122,7 +122,11 @@ class Tree:
     max_depth: int = field(init=False)
     max_children: int = field(init=False)
 
-    def __post_init__(self):
+    #: the derived arrays (resistance, n_terminals_below, terminals, max_depth, max_children) when the
+    #: builder knows them in closed form; None: computed from the structure
+    derived: InitVar[tuple | None] = None
+
+    def __post_init__(self, derived):
         n = self.parent.shape[0]
         for name in ("child_start", "radius", "length"):
             expected = n + 1 if name == "child_start" else n
@@ -132,13 +136,11 @@ class Tree:
             value = getattr(self, name)
             if value is not None and value.shape != expected:
                 raise InvalidValue(f"tree array {name} has shape {value.shape}, expected {expected}")
-        set_ = object.__setattr__
-        set_(self, "resistance", poiseuille_resistance(self.radius, self.length, self.viscosity))
-        below, terminals, depth = _structure(self.child_start)
-        set_(self, "n_terminals_below", below)
-        set_(self, "terminals", terminals)
-        set_(self, "max_depth", int(depth))
-        set_(self, "max_children", int(np.max(np.diff(self.child_start))) if n > 1 else 1)
+        if derived is None:
+            below, terminals, depth, widest = _structure(self.child_start)
+            derived = (poiseuille_resistance(self.radius, self.length, self.viscosity), below, terminals, depth, widest)
+        for name, value in zip(("resistance", "n_terminals_below", "terminals", "max_depth", "max_children"), derived):
+            object.__setattr__(self, name, value)
 
     @property
     def n_vessels(self) -> int:
@@ -183,9 +185,12 @@ class Tree:
         """
         parent = np.asarray(parent, dtype=np.int64)
         order = breadth_first_order(parent)
-        new_index = np.empty_like(order)
-        new_index[order] = np.arange(order.shape[0])
-        new_parent = np.where(parent[order] >= 0, new_index[np.maximum(parent[order], 0)], -1)
+        if np.array_equal(order, np.arange(order.shape[0])):
+            new_parent = parent
+        else:
+            new_index = np.empty_like(order)
+            new_index[order] = np.arange(order.shape[0])
+            new_parent = np.where(parent[order] >= 0, new_index[np.maximum(parent[order], 0)], -1)
         counts = np.bincount(new_parent[1:], minlength=order.shape[0])
         child_start = np.empty(order.shape[0] + 1, dtype=np.int32)
         child_start[0] = 1
@@ -221,6 +226,8 @@ def breadth_first_order(parent: np.ndarray) -> np.ndarray:
         raise InvalidValue(f"a tree needs exactly one root, found {roots.shape[0]}")
     if np.any(parent >= n):
         raise InvalidValue("a parent index is out of range")
+    if _ordered(parent):
+        return np.arange(n, dtype=np.int64)
     kids = np.argsort(np.where(parent < 0, -1, parent), kind="stable")[1:]
     starts = np.searchsorted(parent[kids], np.arange(n + 1))
     order = np.empty(n, dtype=np.int64)
@@ -236,6 +243,13 @@ def breadth_first_order(parent: np.ndarray) -> np.ndarray:
     if tail != n:
         raise InvalidValue("the parents contain a cycle, or vessels not connected to the root")
     return order
+
+
+def _ordered(parent) -> bool:
+    """Whether the vessels are in breadth-first order already: the root first, then parents never decreasing and
+    always earlier (generators build trees so)."""
+    rest = parent[1:]
+    return bool(parent[0] < 0 and np.all(rest >= 0) and np.all(rest[1:] >= rest[:-1]) and np.all(rest < np.arange(1, parent.shape[0])))
 
 
 def _gather(level, kids, starts):
@@ -255,9 +269,10 @@ def _depths(parent):
 
 @jit
 def _structure(child_start):
-    """Terminals below each vessel, the terminals in depth-first order, and the depth."""
+    """Terminals below each vessel, the terminals in depth-first order, the depth, and the most children of a vessel."""
     n = child_start.shape[0] - 1
     below = np.zeros(n, dtype=np.int32)
+    widest = 1
     for v in range(n - 1, -1, -1):
         if child_start[v] == child_start[v + 1]:
             below[v] = 1
@@ -266,6 +281,7 @@ def _structure(child_start):
             for c in range(child_start[v], child_start[v + 1]):
                 s += below[c]
             below[v] = s
+            widest = max(widest, child_start[v + 1] - child_start[v])
     # top down: the rank of a vessel's first terminal in depth-first order, and its depth
     first = np.zeros(n, dtype=np.int32)
     depth = np.zeros(n, dtype=np.int32)
@@ -282,7 +298,7 @@ def _structure(child_start):
             first[c] = rank
             depth[c] = depth[v] + 1
             rank += below[c]
-    return below, terminals, max_depth
+    return below, terminals, max_depth, widest
 
 
 def symmetric_tree(
@@ -307,11 +323,20 @@ def symmetric_tree(
     n = 2**levels - 1
     check_memory(n, f"a {levels}-level tree")
     level_radius = root_radius_mm * MM * 2.0 ** (-np.arange(levels) / gamma)
-    radius = np.repeat(level_radius, 2 ** np.arange(levels))
-    idx = np.arange(n, dtype=np.int32)
-    parent = (idx - 1) // 2
-    parent[0] = -1
-    child_start = np.empty(n + 1, dtype=np.int32)
-    child_start[:n] = np.minimum(2 * idx + 1, n)
-    child_start[n] = n
-    return Tree(parent, child_start, radius, length_ratio * radius, viscosity)
+    level_length = length_ratio * level_radius
+    per_level = 2 ** np.arange(levels)
+    # vessel v's parent is (v - 1) // 2 and its children start at 2 v + 1; the shift floors -1 // 2 to -1 for the root
+    parent = np.arange(-1, n - 1, dtype=np.int32)
+    np.right_shift(parent, 1, out=parent)
+    child_start = np.arange(1, 2 * n + 3, 2, dtype=np.int32)
+    child_start[n // 2:] = n
+    # a level's vessels share their radius, so every per-vessel value is one per level, repeated
+    derived = (
+        np.repeat(poiseuille_resistance(level_radius, level_length, viscosity), per_level),
+        np.repeat((2 ** np.arange(levels - 1, -1, -1)).astype(np.int32), per_level),
+        np.arange(n // 2, n, dtype=np.int32),
+        levels - 1,
+        2 if levels > 1 else 1,
+    )
+    return Tree(parent, child_start, np.repeat(level_radius, per_level), np.repeat(level_length, per_level), viscosity,
+                derived=derived)
