@@ -119,6 +119,9 @@ class Tree:
     start_mm, end_mm : numpy.ndarray of float64, optional
         (n, 3): each vessel's end points in mm, as in its file (None: no geometry; it only sets
         directions for buoyancy, and drawings).
+    derived : tuple, optional
+        The derived arrays (resistance, n_terminals_below, terminals, max_depth, max_children)
+        when the builder knows them in closed form; None: computed from the structure.
 
     Raises
     ------
