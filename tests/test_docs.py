@@ -12,9 +12,8 @@ import pathlib
 import re
 import sys
 
+import numpydoc.validate as numpydoc_validate  # in the test and docs extras
 import pytest
-
-numpydoc_validate = pytest.importorskip("numpydoc.validate", reason="the docs extra (pip install '.[docs]') checks docstrings")
 
 import embolus
 
@@ -47,14 +46,20 @@ def api_pages() -> dict[str, list[str]]:
     return pages
 
 
+def obj_at(path: str):
+    module, _, name = path.rpartition(".")
+    return getattr(importlib.import_module(module), name)
+
+
 PAGES = api_pages()
 DOCUMENTED = sorted(f"{module}.{name}" for module, names in PAGES.items() for name in names)
+#: constants (``RANGES``) are documented by their ``#:`` comments; the rest need numpydoc sections
+CALLABLES = [path for path in DOCUMENTED if callable(obj_at(path))]
 
 
 def members(path: str) -> list[str]:
     """The public methods and properties that the class at ``path`` defines itself."""
-    module, _, name = path.rpartition(".")
-    cls = getattr(importlib.import_module(module), name)
+    cls = obj_at(path)
     if not inspect.isclass(cls) or issubclass(cls, BaseException):
         return []
     fields = set(getattr(cls, "__dataclass_fields__", ()))
@@ -77,16 +82,20 @@ def test_every_export_has_an_api_page(name):
     assert name in PAGES.get(module, []), f"embolus.{name}: add it to the :members: of docs/api/{module.split('.')[1]}.md"
 
 
+def test_every_api_page_documents_a_module():
+    """A page whose automodule the pattern above misses would escape every check."""
+    pages = [p.stem for p in API.glob("*.md") if p.stem != "index"]
+    assert sorted(pages) == sorted(m.split(".")[1] for m in PAGES)
+
+
 def test_api_pages_name_real_objects():
     missing = [path for path in DOCUMENTED if not hasattr(importlib.import_module(path.rpartition(".")[0]), path.rpartition(".")[2])]
     assert missing == []
 
 
-@pytest.mark.parametrize("path", DOCUMENTED)
+@pytest.mark.parametrize("path", CALLABLES)
 def test_public_name_has_a_numpydoc_docstring(path):
-    obj = getattr(importlib.import_module(path.rpartition(".")[0]), path.rpartition(".")[2])
-    if not callable(obj):  # a constant: documented by its comment (#:) on the API page
-        pytest.skip("not callable")
+    obj = obj_at(path)
     checks = ERROR_CHECKS if inspect.isclass(obj) and issubclass(obj, BaseException) else CHECKS
     assert errors(path, checks) == []
 
@@ -120,7 +129,7 @@ def test_examples_run(module, tmp_path, monkeypatch):
         runner.run(test, out=report.append)
     result = runner.summarize(verbose=False)
     assert result.failed == 0, "".join(report)
-    assert result.attempted > 0 or not any(PAGES[module]), f"{module} has no examples"
+    assert result.attempted > 0, f"{module} has no examples"
 
 
 def test_scenario_table_has_every_field():
