@@ -20,6 +20,7 @@ LAYERS = [
     ["parallel", "store", "study", "ensemble", "sweep", "sensitivity"],
     ["vessels", "plots", "tree_plot", "vtk_export"],
     ["figures"],
+    ["server"],
     ["cli_args"],
     ["cli", "cli_trees"],
 ]

@@ -321,11 +321,119 @@ def build_parser() -> Parser:
     plot.add_argument("--log", action="store_true", help="a logarithmic colour scale on the maps of a sweep or figure")
     plot.set_defaults(handler=cmd_plot)
 
+    add_monitor_command(sub)
+
     from .cli_trees import register
 
     register(sub)
     parser.commands = sub.choices
     return parser
+
+
+def add_monitor_command(sub) -> None:
+    mon = sub.add_parser("monitor", help="live forecast during an operation: detections in, a dashboard in the browser",
+                         description="A live forecast: detections arrive by HTTP or from a followed CSV file, every one kept in the "
+                                     "journal; the dashboard is at http://HOST:PORT/ (docs/monitor.md).")
+    add_scenario_options(mon)
+    g = mon.add_argument_group("monitor")
+    g.add_argument("--journal", required=True, metavar="FILE.jsonl",
+                   help="where every accepted detection is kept; the same command resumes from it after a stop or crash")
+    g.add_argument("--members", type=number(int, "--members"), metavar="N", help=f"simulations behind the forecast (default {DEFAULT_MEMBERS})")
+    g.add_argument("--seed", type=number(int, "--seed"), metavar="N", help="random seed (default: the journal's, or fresh and printed)")
+    g.add_argument("--workers", type=number(int, "--workers"), metavar="N", help="worker processes (default: all cores)")
+    g.add_argument("--clock", choices=("wall", "data"), help="wall: real time from the start (default); data: moved by the detections "
+                                                             "and POST /api/clock (replays, tests)")
+    g.add_argument("--max-late", type=number(float, "--max-late"), metavar="S",
+                   help="how late a detection may arrive after its time_s, s (default 120)")
+    g.add_argument("--quiet", action="store_true", help="no note that the kernels are compiling")
+    c = mon.add_argument_group("connections")
+    c.add_argument("--host", default="127.0.0.1", metavar="ADDRESS", help="address to listen on (default 127.0.0.1: this machine only)")
+    c.add_argument("--port", type=number(int, "--port"), default=8050, metavar="N", help="TCP port (default 8050)")
+    c.add_argument("--token", metavar="T", help="every POST must carry 'Authorization: Bearer T'; required for any --host but loopback")
+    c.add_argument("--follow", metavar="FILE.csv", help="read detections from a CSV file that detection software appends to")
+    c.add_argument("--replay", metavar="FILE.csv", help="replay a recorded case (an emboli file) on the data clock")
+    c.add_argument("--speed", type=number(float, "--speed"), metavar="X", help="replay at X times real time (default 1)")
+    mon.set_defaults(handler=cmd_monitor)
+
+
+def check_monitor_options(args) -> str:
+    """Refuse monitor options that cannot go together; the clock to use."""
+    from .validation import check_real
+
+    if args.replay is not None and args.follow is not None:
+        raise UsageError("--replay and --follow: give one, not both (a replay is a recorded case on its own clock)")
+    if args.speed is not None and args.replay is None:
+        raise UsageError(f"--speed = {args.speed:g}: only with --replay")
+    if args.replay is not None and args.clock == "wall":
+        raise UsageError("--replay and --clock wall: give one, not both (a replay moves the data clock)")
+    if args.speed is not None:
+        check_real("--speed", args.speed, 0.0, 1e6, strict_low=True, why="clock seconds per real second")
+    if args.max_late is not None:
+        check_real("--max-late", args.max_late, 0.0, 1e6, why="s")
+    return args.clock or ("data" if args.replay is not None else "wall")
+
+
+def check_journal(path) -> None:
+    """Raise UsageError unless ``path`` is, or can be made as, a file."""
+    from pathlib import Path
+
+    from .fileio import check_writable
+
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"--journal = {path!r}: is a folder, not a file")
+    folder = p.parent if str(p.parent) else Path(".")
+    if not folder.is_dir():
+        raise UsageError(f"--journal = {path!r}: folder {str(folder)!r} does not exist")
+    check_writable(folder, f"--journal = {path!r}")
+    if p.exists() and not os.access(p, os.W_OK | os.R_OK):
+        raise UsageError(f"--journal = {path!r}: cannot be read and written (permission denied)")
+
+
+def cmd_monitor(args) -> int:
+    from .fileio import check_apart
+    from .inputs import load_emboli
+    from .server import MonitorServer, check_bind, listen
+
+    scenario = scenario_from_args(args)
+    clock = check_monitor_options(args)
+    check_bind(args.host, args.port, args.token)
+    check_journal(args.journal)
+    feeds = [("--follow", args.follow), ("--replay", args.replay)]
+    check_apart([("--journal", args.journal)], input_files(args, scenario) + feeds)
+    if args.follow is not None and os.path.isdir(args.follow):
+        raise UsageError(f"--follow = {args.follow!r}: is a folder, not a file")
+    if args.replay is not None:
+        load_emboli(args.replay, "--replay")
+    sock = listen(args.host, args.port)  # a port in use is refused before the journal is touched
+    try:
+        from .monitor import Monitor
+
+        compiling_notice(args.quiet)
+        args.interrupted_note = (f"embolus: monitor stopped; every accepted detection is in {args.journal}: "
+                                 "the same command resumes")
+        try:
+            monitor = Monitor(scenario, journal=args.journal, members=args.members, seed=args.seed, clock=clock,
+                              max_late_s=120.0 if args.max_late is None else args.max_late, workers=args.workers)
+        except ValueError as exc:  # the journal refused (another scenario, or not a journal)
+            raise UsageError(str(exc)) from None
+    except BaseException:
+        sock.close()
+        raise
+    try:
+        if monitor.recovered:
+            print(f"embolus: {monitor.recovered}", file=sys.stderr)
+        server = MonitorServer(monitor, sock=sock, token=args.token, follow=args.follow, replay=args.replay,
+                               speed=1.0 if args.speed is None else args.speed)
+        state = monitor.forecast()
+        print(f"embolus {__version__}: monitor of {state['members']} members, seed {state['seed']}, {clock} clock; "
+              f"journal {args.journal} ({state['emboli']} detections)")
+        print(describe(scenario))
+        print(f"dashboard: {server.url}   (Ctrl-C stops; the same command resumes)", flush=True)
+        server.run()
+    finally:
+        monitor.close()
+    return 0
 
 
 def progress_bar(total, quiet: bool, desc: str, unit: str):
@@ -812,7 +920,9 @@ def main(argv=None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
     except KeyboardInterrupt:
-        if getattr(args, "written", None):
+        if getattr(args, "interrupted_note", None):
+            print(args.interrupted_note, file=sys.stderr)
+        elif getattr(args, "written", None):
             print(f"embolus: interrupted; {', '.join(args.written)} was written in full, and no partial file",
                   file=sys.stderr)
         elif args is not None and getattr(args, "resume", None) is not None and args.output:

@@ -1,0 +1,781 @@
+"""The monitor's web server: the dashboard, the JSON API and the two feeds (``--follow``, ``--replay``).
+
+Everything that arrives, by HTTP or from a file, goes through :meth:`embolus.monitor.Monitor.submit`,
+the one validated path. The endpoints:
+
+- ``GET /``: the dashboard (``static/``, with uPlot served from the package: nothing is fetched);
+- ``GET /api/forecast``: the monitor's forecast as JSON;
+- ``GET /api/events``: server-sent events; ``forecast`` whenever the forecast changes,
+  ``detections`` whenever one is accepted, ``notices`` for messages such as a bad line of a followed file;
+- ``POST /api/emboli``: one detection or a list of them, all or nothing;
+- ``POST /api/clock``: ``{"time_s": t}`` moves the data clock.
+
+Every error is a 4xx (or 500) status with the one-line JSON ``{"error": "..."}``. The server binds to
+loopback unless given a token (:func:`check_bind`); with a token every POST must carry
+``Authorization: Bearer TOKEN``. Request bodies are limited to :data:`MAX_BODY` bytes while they
+stream in. No request names a file: the dashboard's files are read once, by fixed names.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import csv
+import hashlib
+import hmac
+import ipaddress
+import json
+import math
+import os
+import socket
+import sys
+import threading
+import time
+from importlib import resources
+
+from .inputs import load_emboli
+from .validation import InvalidType, InvalidValue
+
+#: the largest request body accepted, bytes
+MAX_BODY = 1 << 20
+#: the dashboard's files, by the names under /static/ that serve them, and their media types
+ASSETS = {
+    "dashboard.js": "text/javascript; charset=utf-8",
+    "dashboard.css": "text/css; charset=utf-8",
+    "vendor/uplot/uPlot.iife.min.js": "text/javascript; charset=utf-8",
+    "vendor/uplot/uPlot.min.css": "text/css; charset=utf-8",
+}
+#: the response headers of every answer: no page of another origin may frame or sniff it
+SECURITY_HEADERS = {"X-Content-Type-Options": "nosniff", "X-Frame-Options": "DENY", "Referrer-Policy": "no-referrer",
+                    "Content-Security-Policy": "default-src 'self'; frame-ancestors 'none'"}
+MIN_TOKEN = 12
+
+
+class Refused(Exception):
+    """A request refused with ``status`` and a one-line message."""
+
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status = status
+
+
+def is_loopback(host: str) -> bool:
+    """True when ``host`` names this machine only: ``localhost`` or a loopback address.
+
+    Examples
+    --------
+    >>> is_loopback("127.0.0.1"), is_loopback("::1"), is_loopback("0.0.0.0"), is_loopback("example.org")
+    (True, True, False, False)
+    """
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_bind(host: str, port: int, token: str | None) -> None:
+    """Refuse a binding that would expose the monitor without a token, and a token too weak to send.
+
+    Parameters
+    ----------
+    host : str
+        The address to listen on; anything but loopback needs ``token``.
+    port : int
+        The TCP port, 1 to 65535.
+    token : str or None
+        The bearer token every POST must carry: at least 12 visible ASCII characters.
+
+    Raises
+    ------
+    InvalidValue
+        Naming the option, the value and what is allowed.
+
+    Examples
+    --------
+    >>> check_bind("127.0.0.1", 8050, None)
+    >>> check_bind("0.0.0.0", 8050, None)
+    Traceback (most recent call last):
+    ...
+    embolus.validation.InvalidValue: --host = '0.0.0.0': not loopback, so --token is required (every POST must then carry it)
+    """
+    if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
+        raise InvalidValue(f"--port = {port!r}: must be a whole number from 1 to 65535")
+    if not host or any(c.isspace() for c in host):
+        raise InvalidValue(f"--host = {host!r}: must be an address or a host name, e.g. 127.0.0.1")
+    if token is not None:
+        if len(token) < MIN_TOKEN or not all("!" <= c <= "~" for c in token):
+            raise InvalidValue(f"--token: must be at least {MIN_TOKEN} visible ASCII characters, no spaces "
+                               f"(it is sent as 'Authorization: Bearer TOKEN')")
+    elif not is_loopback(host):
+        raise InvalidValue(f"--host = {host!r}: not loopback, so --token is required (every POST must then carry it)")
+
+
+def parse_json(body: bytes):
+    """The JSON value of a request body; :class:`Refused` (400) with one line when it is not one.
+
+    Numbers must be finite: ``NaN``, ``Infinity`` and numbers too large for a float are refused.
+
+    Examples
+    --------
+    >>> parse_json(b'{"time_s": 1.5}')
+    {'time_s': 1.5}
+    >>> parse_json(b'[1e999]')
+    Traceback (most recent call last):
+    ...
+    embolus.server.Refused: the body is not valid JSON: 1e999 is not a finite number
+    """
+
+    def finite(text):
+        value = float(text)
+        if not math.isfinite(value):
+            raise ValueError(f"{text[:40]} is not a finite number")
+        return value
+
+    def constant(name):
+        raise ValueError(f"{name} is not a number JSON allows")
+
+    try:
+        text = body.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise Refused(400, f"the body is not UTF-8 text (byte {exc.start + 1})") from None
+    try:
+        return json.loads(text, parse_float=finite, parse_constant=constant)
+    except json.JSONDecodeError as exc:
+        raise Refused(400, f"the body is not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from None
+    except RecursionError:
+        raise Refused(400, "the body is not valid JSON: nested too deeply") from None
+    except ValueError as exc:  # a non-finite number, or an integer of more digits than Python converts
+        raise Refused(400, f"the body is not valid JSON: {str(exc).splitlines()[0][:200]}") from None
+
+
+class Notices:
+    """Messages for the operator: each printed as one line on ``stream`` and kept for the dashboard.
+
+    Parameters
+    ----------
+    stream : file or None
+        Where each message is printed, prefixed ``embolus: ``; None prints nothing.
+    keep : int
+        How many of the latest messages the dashboard shows.
+
+    Examples
+    --------
+    >>> notes = Notices(stream=None)
+    >>> notes.add("follow.csv line 3: time_s 'x' is not a number")
+    >>> [text for _, _, text in notes.latest()]
+    ["follow.csv line 3: time_s 'x' is not a number"]
+    """
+
+    def __init__(self, stream=sys.stderr, keep: int = 20):
+        self.stream = stream
+        self._items = collections.deque(maxlen=keep)
+        self._count = 0
+        self._lock = threading.Lock()
+
+    def add(self, text: str) -> None:
+        text = " ".join(str(text).split())
+        with self._lock:
+            self._count += 1
+            self._items.append((self._count, time.time(), text))
+        if self.stream is not None:
+            print(f"embolus: {text}", file=self.stream, flush=True)
+
+    def latest(self) -> list[tuple[int, float, str]]:
+        """(number, wall time in s since the epoch, text) of the latest messages, oldest first."""
+        with self._lock:
+            return list(self._items)
+
+    @property
+    def count(self) -> int:
+        return self._count
+
+
+def _detections(monitor) -> list[dict]:
+    """Every accepted detection, in the order accepted."""
+    journal = getattr(monitor, "journal", None)
+    if hasattr(monitor, "detections"):
+        return monitor.detections()
+    return journal.detections() if journal is not None else []
+
+
+def detection_points(records) -> list[list[float]]:
+    """[time in s, diameter in um] of each detection record, sorted by time.
+
+    Examples
+    --------
+    >>> detection_points([{"time_s": 5.0, "radius_mm": 0.05}, {"time_s": 2.0, "diameter_um": 40.0}])
+    [[2.0, 40.0], [5.0, 100.0]]
+    """
+    points = []
+    for r in records:
+        diameter = r["diameter_um"] if r.get("diameter_um") is not None else 2e3 * r["radius_mm"]
+        points.append([float(r["time_s"]), float(diameter)])
+    return sorted(points)
+
+
+class _Feed(threading.Thread):
+    """A thread that submits detections from a file until :meth:`stop`; never raises."""
+
+    def __init__(self, monitor, notices: Notices, label: str):
+        super().__init__(name=f"embolus-{label}", daemon=True)
+        self.monitor, self.notices = monitor, notices
+        self._stop = threading.Event()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def run(self):
+        try:
+            self.feed()
+        except Exception as exc:  # a feed that dies says so in one line; the monitor goes on
+            self.notices.add(f"{self.name[8:]} stopped: {type(exc).__name__}: {exc}")
+
+
+class Follower(_Feed):
+    """Tail a CSV file that detection software appends to, with the columns of an emboli file.
+
+    Only complete lines are read: a last line still being written waits for its newline. Each line
+    becomes one detection, submitted through the monitor's validated path; a bad line is reported in
+    one line (to stderr and the dashboard) and skipped. A line without an ``id`` gets one made of its
+    line number and text, so that following the same file again after a restart counts nothing twice.
+    A line whose ``time_s`` is empty is stamped with the monitor's clock.
+
+    Parameters
+    ----------
+    path : str
+        The CSV file; it may not exist yet.
+    monitor : Monitor
+        Takes the detections.
+    notices : Notices
+        Where bad lines are reported.
+    poll_s : float
+        How often the file is looked at, s.
+
+    Examples
+    --------
+    >>> Follower.parse_line("12.5, 80", ["time_s", "diameter_um"], 7)
+    {'time_s': 12.5, 'diameter_um': 80.0, 'id': 'line7-...'}
+    """
+
+    SIZE = ("diameter_um", "radius_mm")
+
+    def __init__(self, path: str, monitor, notices: Notices, poll_s: float = 0.2):
+        super().__init__(monitor, notices, "follow")
+        self.path, self.poll_s = path, poll_s
+        self.name_ = os.path.basename(path)
+
+    @staticmethod
+    def parse_line(text: str, header: list[str], number: int) -> dict:
+        """One data line as a detection; ValueError naming the column when a value is not a number."""
+        cells = [c.strip() for c in next(csv.reader([text]))]
+        if len(cells) != len(header):
+            raise ValueError(f"{len(cells)} values for the {len(header)} columns of the header")
+        row = dict(zip(header, cells))
+        item = {}
+        for column in ("time_s", *Follower.SIZE):
+            if row.get(column):
+                try:
+                    item[column] = float(row[column])
+                except ValueError:
+                    raise ValueError(f"{column} {row[column][:40]!r} is not a number") from None
+        given = row.get("id")
+        item["id"] = given if given else f"line{number}-" + hashlib.sha256(text.encode()).hexdigest()[:12]
+        return item
+
+    def check_header(self, header: list[str]) -> str | None:
+        sizes = [c for c in self.SIZE if c in header]
+        if len(sizes) != 1:
+            return f"its header must name one of {' or '.join(self.SIZE)} (it names: {', '.join(header)})"
+        return None
+
+    def feed(self):
+        fh, waited = None, False
+        while not self._stop.is_set():
+            if fh is None:
+                try:
+                    fh = open(self.path, "rb")
+                except FileNotFoundError:
+                    if not waited:
+                        self.notices.add(f"--follow {self.name_}: waiting for the file to appear")
+                        waited = True
+                    self._stop.wait(self.poll_s)
+                    continue
+                except OSError as exc:
+                    self.notices.add(f"--follow {self.name_}: cannot be read ({exc.strerror}); trying again")
+                    self._stop.wait(5.0)
+                    continue
+                pending, number, header, header_bad = b"", 0, None, False
+            data = fh.read()
+            if not data:
+                if self._replaced(fh):
+                    self.notices.add(f"--follow {self.name_}: the file was replaced or cut short; reading it from the start")
+                    fh.close()
+                    fh = None
+                    continue
+                self._stop.wait(self.poll_s)
+                continue
+            *lines, pending = (pending + data).split(b"\n")
+            items = []
+            for raw in lines:
+                number += 1
+                try:
+                    text = raw.decode("utf-8").split("#", 1)[0].strip()
+                except UnicodeDecodeError:
+                    self.notices.add(f"--follow {self.name_} line {number}: not UTF-8 text; skipped")
+                    continue
+                if not text:
+                    continue
+                if header is None:
+                    header = [c.strip() for c in next(csv.reader([text]))]
+                    continue
+                problem = self.check_header(header)
+                if problem:
+                    if not header_bad:
+                        self.notices.add(f"--follow {self.name_}: {problem}; no line is read")
+                        header_bad = True
+                    continue
+                try:
+                    items.append((number, self.parse_line(text, header, number)))
+                except ValueError as exc:
+                    self.notices.add(f"--follow {self.name_} line {number}: {exc}; skipped")
+            self.submit(items)
+        if fh is not None:
+            fh.close()
+
+    def _replaced(self, fh) -> bool:
+        try:
+            st = os.stat(self.path)
+        except OSError:
+            return False
+        own = os.fstat(fh.fileno())
+        return (st.st_ino, st.st_dev) != (own.st_ino, own.st_dev) or st.st_size < fh.tell()
+
+    def submit(self, items) -> None:
+        """All the lines at once; when that is refused, line by line, so that only bad lines are skipped."""
+        if not items:
+            return
+        try:
+            self.monitor.submit([item for _, item in items])
+            return
+        except (InvalidValue, InvalidType, ValueError, TypeError):
+            pass
+        for number, item in items:
+            try:
+                self.monitor.submit(item)
+            except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
+                self.notices.add(f"--follow {self.name_} line {number}: {_without_item(exc)}; skipped")
+
+
+def _without_item(exc) -> str:
+    """A monitor's message about item 0 of a one-item request, without the item."""
+    text = str(exc)
+    for prefix in ("item 0: ", "item 0, ", "items[0]: ", "items[0]."):
+        if text.startswith(prefix):
+            return text[len(prefix):]
+    return text
+
+
+class Replayer(_Feed):
+    """Feed a recorded case (an emboli file) at ``speed`` times real time, driving the data clock.
+
+    Each detection is submitted when the clock passes its time, with the id ``replay-K`` (its row),
+    so that a replay restarted on the same journal counts nothing twice; the clock goes on moving
+    after the last one, so the dashboard shows the tree clearing. A restarted replay resumes at the
+    monitor's clock.
+
+    Parameters
+    ----------
+    path : str
+        An emboli file (``time_s`` and ``diameter_um`` or ``radius_mm``), checked as ``--emboli`` is.
+    monitor : Monitor
+        With the data clock.
+    notices : Notices
+        Where the start and end of the replay are said.
+    speed : float
+        Clock seconds per real second.
+    tick_s : float
+        How often the clock is moved between detections, in real seconds.
+
+    Examples
+    --------
+    >>> Replayer.items([152.06, 152.95], [0.05285, 0.0048])
+    [{'time_s': 152.06, 'radius_mm': 0.05285, 'id': 'replay-1'}, {'time_s': 152.95, 'radius_mm': 0.0048, 'id': 'replay-2'}]
+    """
+
+    def __init__(self, path: str, monitor, notices: Notices, speed: float = 1.0, tick_s: float = 0.5):
+        super().__init__(monitor, notices, "replay")
+        times, radii = load_emboli(path, "--replay")
+        self.detections = self.items(times, radii)
+        self.name_, self.speed, self.tick_s = os.path.basename(path), float(speed), tick_s
+
+    @staticmethod
+    def items(times, radii) -> list[dict]:
+        """The rows of an emboli file as detections, with ids ``replay-1``, ``replay-2``, ..."""
+        return [{"time_s": float(t), "radius_mm": float(r), "id": f"replay-{k}"} for k, (t, r) in enumerate(zip(times, radii), 1)]
+
+    def feed(self):
+        origin = self.monitor.now_s()
+        start = time.monotonic()
+        pending = list(self.detections)
+        self.notices.add(f"replaying {self.name_}: {len(pending)} detections at {self.speed:g} times real time, "
+                         f"from {origin / 60:.1f} min")
+        while not self._stop.is_set():
+            now = origin + (time.monotonic() - start) * self.speed
+            due = [d for d in pending if d["time_s"] <= now]
+            if due:
+                pending = pending[len(due):]
+                self.monitor.submit(due)
+                if not pending:
+                    self.notices.add(f"replay of {self.name_}: all {len(self.detections)} detections given")
+            try:
+                if now > self.monitor.now_s():
+                    self.monitor.set_clock(now)
+            except ValueError:  # another source moved the clock past the replay's
+                pass
+            wait = self.tick_s if not pending else min(self.tick_s, max(0.0, (pending[0]["time_s"] - now) / self.speed))
+            self._stop.wait(wait)
+
+
+class Broadcaster:
+    """Looks at the monitor every ``poll_s`` and keeps the latest event of each kind, numbered, for every client.
+
+    The forecast is only sent when it differs from the last one sent.
+    """
+
+    def __init__(self, monitor, notices: Notices, poll_s: float = 0.25):
+        self.monitor, self.notices, self.poll_s = monitor, notices, poll_s
+        self.events = {}  # kind -> (number, data)
+        self.number = 0
+        self.changed = None
+        self._seen = {}
+
+    def update(self) -> bool:
+        """Refresh the events from the monitor; True when one changed. Runs in a worker thread."""
+        forecast = self.monitor.forecast()
+        records = _detections(self.monitor)
+        found = {"forecast": forecast, "detections": (len(records), records), "notices": self.notices.count}
+        changed = False
+        for kind, key in found.items():
+            marker = json.dumps(key, sort_keys=True, default=str) if kind == "forecast" else key if kind == "notices" else key[0]
+            if self._seen.get(kind) != marker:
+                self._seen[kind] = marker
+                self.number += 1
+                data = {"forecast": lambda: forecast,
+                        "detections": lambda: {"points": detection_points(records)},
+                        "notices": lambda: {"notices": [{"text": t, "at": w} for _, w, t in self.notices.latest()]}}[kind]()
+                self.events[kind] = (self.number, json.dumps(data, allow_nan=False))
+                changed = True
+        return changed
+
+    async def run(self, halt: threading.Event):
+        self.changed = asyncio.Condition()
+        while not halt.is_set():
+            try:
+                changed = await asyncio.to_thread(self.update)
+            except Exception as exc:  # said once per kind of failure; the next look may succeed
+                changed = False
+                message = f"the forecast could not be read: {type(exc).__name__}: {exc}"
+                if self._seen.get("error") != message:
+                    self._seen["error"] = message
+                    self.notices.add(message)
+            if changed:
+                async with self.changed:
+                    self.changed.notify_all()
+            await asyncio.sleep(self.poll_s)
+        if self.changed is not None:
+            async with self.changed:
+                self.changed.notify_all()
+
+    async def stream(self, halt: threading.Event, keepalive_s: float = 15.0):
+        """Server-sent events for one client: every current event, then each change; ends soon after ``halt``."""
+        sent = {}
+        quiet_since = time.monotonic()
+        yield "retry: 2000\n\n"
+        while not halt.is_set():
+            for kind, (number, data) in sorted(self.events.items(), key=lambda kv: kv[1][0]):
+                if sent.get(kind) != number:
+                    sent[kind] = number
+                    quiet_since = time.monotonic()
+                    yield f"event: {kind}\nid: {number}\ndata: {data}\n\n"
+            if time.monotonic() - quiet_since > keepalive_s:
+                quiet_since = time.monotonic()
+                yield ": still here\n\n"
+            if self.changed is None:
+                await asyncio.sleep(self.poll_s)
+                continue
+            async with self.changed:
+                try:
+                    await asyncio.wait_for(self.changed.wait(), 1.0)
+                except asyncio.TimeoutError:
+                    pass
+
+
+def create_app(monitor, *, token: str | None = None, notices: Notices | None = None, poll_s: float = 0.25,
+               halt: threading.Event | None = None):
+    """The Starlette application of a monitor.
+
+    Parameters
+    ----------
+    monitor : Monitor
+        Answers the forecast and takes detections and clock moves.
+    token : str or None
+        When given, every POST must carry ``Authorization: Bearer TOKEN`` (compared in constant time).
+    notices : Notices or None
+        Messages shown on the dashboard (a fresh, silent one when None).
+    poll_s : float
+        How often the forecast is looked at for the event stream, s.
+    halt : threading.Event or None
+        Set to end the event streams (at shutdown); set also when the application shuts down.
+
+    Returns
+    -------
+    starlette.applications.Starlette
+
+    Examples
+    --------
+    >>> class Still:
+    ...     def forecast(self): return {"now_s": 0.0}
+    >>> [r.path for r in create_app(Still()).routes]
+    ['/', '/static/{name:path}', '/api/forecast', '/api/events', '/api/emboli', '/api/clock']
+    """
+    from starlette.applications import Starlette
+    from starlette.exceptions import HTTPException
+    from starlette.responses import HTMLResponse, JSONResponse, Response, StreamingResponse
+    from starlette.routing import Route
+
+    notices = notices if notices is not None else Notices(stream=None)
+    broadcaster = Broadcaster(monitor, notices, poll_s)
+    halt = halt if halt is not None else threading.Event()
+    static = resources.files("embolus") / "static"
+    assets = {name: (static.joinpath(*name.split("/")).read_bytes(), kind) for name, kind in ASSETS.items()}
+    page = static.joinpath("dashboard.html").read_bytes()
+    expected = f"Bearer {token}".encode() if token is not None else None
+
+    def error(status: int, message: str, headers=None) -> Response:
+        return JSONResponse({"error": " ".join(str(message).split())}, status_code=status, headers={**SECURITY_HEADERS, **(headers or {})})
+
+    def guarded(endpoint):
+        async def handle(request):
+            try:
+                response = await endpoint(request)
+            except Refused as exc:
+                return error(exc.status, str(exc), {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None)
+            except Exception as exc:  # a fault of ours: one line to the operator, one line to the client
+                notices.add(f"internal error on {request.method} {request.url.path}: {type(exc).__name__}: {exc}")
+                return error(500, f"internal error ({type(exc).__name__}); the detection was not kept unless acknowledged")
+            response.headers.update(SECURITY_HEADERS)
+            return response
+        return handle
+
+    async def read_json(request):
+        if expected is not None:
+            given = request.headers.get("authorization", "").encode("latin-1")
+            if not hmac.compare_digest(given, expected):
+                raise Refused(401, "this monitor needs the header 'Authorization: Bearer TOKEN' on every POST")
+        media = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        if media != "application/json":
+            raise Refused(415, f"Content-Type {media or 'missing'!r}: must be application/json")
+        length = request.headers.get("content-length")
+        if length is not None and (not length.isdigit() or int(length) > MAX_BODY):
+            raise Refused(413 if length.isdigit() else 400, f"the body must be at most {MAX_BODY} bytes")
+        body = bytearray()
+        async for chunk in request.stream():
+            body += chunk
+            if len(body) > MAX_BODY:
+                raise Refused(413, f"the body must be at most {MAX_BODY} bytes")
+        return parse_json(bytes(body))
+
+    async def dashboard(request):
+        return HTMLResponse(page)
+
+    async def asset(request):
+        name = request.path_params["name"]
+        if name not in assets:
+            raise Refused(404, f"no such file: /static/{name[:80]}")
+        body, kind = assets[name]
+        return Response(body, media_type=kind, headers={"Cache-Control": "no-cache"})
+
+    async def forecast(request):
+        return JSONResponse(await asyncio.to_thread(monitor.forecast))
+
+    async def events(request):
+        return StreamingResponse(broadcaster.stream(halt), media_type="text/event-stream",
+                                 headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
+
+    def refused_input(exc) -> Refused:
+        return Refused(400, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+
+    async def emboli(request):
+        items = await read_json(request)
+        if not isinstance(items, (dict, list)):
+            raise Refused(400, f"the body must be one detection (a JSON object) or a list of them, not {type(items).__name__}")
+        try:
+            answer = await asyncio.to_thread(monitor.submit, items)
+        except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
+            raise refused_input(exc) from None
+        return JSONResponse(answer)
+
+    async def clock(request):
+        body = await read_json(request)
+        if not isinstance(body, dict) or set(body) != {"time_s"}:
+            raise Refused(400, 'the body must be {"time_s": T}, the clock in s')
+        if isinstance(body["time_s"], bool) or not isinstance(body["time_s"], (int, float)):
+            raise Refused(400, f"time_s = {json.dumps(body['time_s'])[:80]}: must be a number, s")
+        try:
+            await asyncio.to_thread(monitor.set_clock, float(body["time_s"]))
+        except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
+            raise refused_input(exc) from None
+        return JSONResponse({"now_s": monitor.now_s()})
+
+    async def http_error(request, exc):
+        what = {404: f"no such page: {request.url.path[:80]}",
+                405: f"{request.method} is not allowed on {request.url.path[:80]}"}.get(exc.status_code, exc.detail)
+        return error(exc.status_code, what, exc.headers)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        task = asyncio.create_task(broadcaster.run(halt))
+        try:
+            yield
+        finally:
+            halt.set()
+            await task
+
+    routes = [Route("/", guarded(dashboard), methods=["GET"]),
+              Route("/static/{name:path}", guarded(asset), methods=["GET"]),
+              Route("/api/forecast", guarded(forecast), methods=["GET"]),
+              Route("/api/events", guarded(events), methods=["GET"]),
+              Route("/api/emboli", guarded(emboli), methods=["POST"]),
+              Route("/api/clock", guarded(clock), methods=["POST"])]
+    app = Starlette(routes=routes, exception_handlers={HTTPException: http_error}, lifespan=lifespan)
+    app.state.halt = halt
+    return app
+
+
+def listen(host: str, port: int) -> socket.socket:
+    """A listening TCP socket on ``host``:``port`` (0: a free port), or InvalidValue in one line.
+
+    Bound before the monitor starts, so that a port in use is refused before any journal is made.
+
+    Examples
+    --------
+    >>> sock = listen("127.0.0.1", 0)
+    >>> sock.getsockname()[0]
+    '127.0.0.1'
+    >>> sock.close()
+    """
+    try:
+        info = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)[0]
+        sock = socket.socket(info[0], socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(info[4])
+        sock.listen(128)
+    except (OSError, UnicodeError) as exc:
+        raise InvalidValue(f"--host = {host!r}, --port = {port}: cannot listen there ({getattr(exc, 'strerror', None) or exc})") from None
+    sock.setblocking(False)
+    return sock
+
+
+class MonitorServer:
+    """A monitor served over HTTP, with its feeds: ``run()`` in the foreground, or ``start()`` and ``stop()``.
+
+    Parameters
+    ----------
+    monitor : Monitor
+        The monitor to serve.
+    host : str
+        Address to listen on (default loopback; anything else needs ``token``).
+    port : int
+        TCP port; 0 picks a free one (tests).
+    sock : socket.socket or None
+        An already listening socket (:func:`listen`) instead of ``host`` and ``port``.
+    token : str or None
+        Bearer token for every POST.
+    follow : str or None
+        A CSV file to tail (:class:`Follower`).
+    replay : str or None
+        An emboli file to replay (:class:`Replayer`) at ``speed`` times real time.
+    speed : float
+        Replay speed.
+    notices : Notices or None
+        Where messages go (default: stderr and the dashboard).
+    poll_s : float
+        How often the forecast is looked at for the dashboard, s.
+
+    Raises
+    ------
+    InvalidValue
+        When the address cannot be listened on (in use, not this machine's).
+
+    Examples
+    --------
+    >>> MonitorServer(None, host="0.0.0.0", port=8050)
+    Traceback (most recent call last):
+    ...
+    embolus.validation.InvalidValue: --host = '0.0.0.0': not loopback, so --token is required (every POST must then carry it)
+    """
+
+    def __init__(self, monitor, *, host: str = "127.0.0.1", port: int = 8050, sock=None, token: str | None = None,
+                 follow: str | None = None, replay: str | None = None, speed: float = 1.0,
+                 notices: Notices | None = None, poll_s: float = 0.25):
+        import uvicorn
+
+        check_bind(host, port if port != 0 else 1, token)
+        self.notices = notices if notices is not None else Notices()
+        self.feeds = []
+        if follow is not None:
+            self.feeds.append(Follower(follow, monitor, self.notices))
+        if replay is not None:
+            self.feeds.append(Replayer(replay, monitor, self.notices, speed))
+        self.socket = sock if sock is not None else listen(host, port)
+        self.halt = threading.Event()
+        self.app = create_app(monitor, token=token, notices=self.notices, poll_s=poll_s, halt=self.halt)
+        config = uvicorn.Config(self.app, log_level="warning", access_log=False, timeout_graceful_shutdown=2,
+                                lifespan="on", h11_max_incomplete_event_size=64 * 1024, server_header=False)
+        halt = self.halt
+
+        class Server(uvicorn.Server):
+            def handle_exit(self, sig, frame):  # Ctrl-C or SIGTERM: end the event streams at once
+                halt.set()
+                super().handle_exit(sig, frame)
+
+        self.server = Server(config)
+        bound = self.socket.getsockname()
+        shown = f"[{bound[0]}]" if ":" in bound[0] else bound[0]
+        self.url = f"http://{shown}:{bound[1]}/"
+        self._thread = None
+
+    def run(self) -> None:
+        """Serve until Ctrl-C or SIGTERM (in the main thread) or :meth:`stop`; the feeds run meanwhile."""
+        for feed in self.feeds:
+            feed.start()
+        try:
+            self.server.run(sockets=[self.socket])
+        finally:
+            self.halt.set()
+            for feed in self.feeds:
+                feed.stop()
+            for feed in self.feeds:
+                feed.join(timeout=5)
+            self.socket.close()
+
+    def start(self) -> "MonitorServer":
+        """Serve from a background thread; returns once it answers."""
+        self._thread = threading.Thread(target=self.run, name="embolus-server", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + 30
+        while not self.server.started:
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError("the monitor's server did not start")
+            time.sleep(0.02)
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and the feeds; wait for the background thread."""
+        self.halt.set()
+        self.server.should_exit = True
+        if self._thread is not None:
+            self._thread.join(timeout=10)

@@ -1,0 +1,146 @@
+// The dashboard: reads the monitor's server-sent events (/api/events) and draws them; no reloads.
+"use strict";
+
+const $ = (id) => document.getElementById(id);
+const state = { forecast: null, points: [] };
+
+function percent(x) {
+  if (x === null || x === undefined) return "--";
+  const p = 100 * x;
+  return p >= 10 ? p.toFixed(0) : p.toFixed(1);
+}
+
+function duration(s) {
+  if (s === null || s === undefined) return "--";
+  const min = Math.max(0, s) / 60;
+  if (min < 1) return "under 1 min";
+  if (min < 60) return `${Math.round(min)} min`;
+  const h = Math.floor(min / 60), m = Math.round(min - 60 * h);
+  return m === 60 ? `${h + 1} h 00 min` : `${h} h ${String(m).padStart(2, "0")} min`;
+}
+
+function clockText(s) {
+  const t = Math.max(0, Math.floor(s)), h = Math.floor(t / 3600), m = Math.floor((t % 3600) / 60), sec = t % 60;
+  return `${h}:${String(m).padStart(2, "0")}:${String(sec).padStart(2, "0")}`;
+}
+
+function thresholdText(seconds) {
+  const min = seconds / 60;
+  return min >= 60 && min % 60 === 0 ? `${min / 60} h` : `${+min.toFixed(1)} min`;
+}
+
+const AXIS = { stroke: "#9aa4ae", grid: { stroke: "#30363d", width: 1 }, ticks: { stroke: "#30363d" }, font: "15px system-ui, sans-serif" };
+
+function makeCharts() {
+  const width = () => Math.max(300, $("forecast-chart").clientWidth);
+  const forecast = new uPlot({
+    width: width(), height: 260,
+    scales: { x: { time: false }, y: { range: (u, lo, hi) => [0, Math.max(1, hi * 1.1)] } },
+    axes: [{ ...AXIS, label: "case time (min)", labelSize: 24 }, { ...AXIS, label: "blocked (%)", labelSize: 24, size: 60 }],
+    series: [{ label: "case time (min)" },
+             { label: "expected (%)", stroke: "#f0b429", width: 3 },
+             { label: "low (%)", stroke: "rgba(240,180,41,0.5)", width: 1 },
+             { label: "high (%)", stroke: "rgba(240,180,41,0.5)", width: 1 }],
+    bands: [{ series: [3, 2], fill: "rgba(240,180,41,0.25)" }],
+    legend: { show: false }, cursor: { show: false },
+  }, [[0], [null], [null], [null]], $("forecast-chart"));
+  const detections = new uPlot({
+    width: width(), height: 220,
+    scales: { x: { time: false, range: (u, lo, hi) => [0, Math.max(1, hi * 1.05)] }, y: { range: (u, lo, hi) => [0, Math.max(10, hi * 1.15)] } },
+    axes: [{ ...AXIS, label: "case time (min)", labelSize: 24 }, { ...AXIS, label: "diameter (µm)", labelSize: 24, size: 60 }],
+    series: [{ label: "case time (min)" },
+             { label: "diameter (µm)", stroke: "#58a6ff", fill: "#58a6ff", paths: () => null,
+               points: { show: true, size: 9, width: 1, stroke: "#58a6ff", fill: "#58a6ff" } }],
+    legend: { show: false }, cursor: { show: false },
+  }, [[], []], $("detections-chart"));
+  window.addEventListener("resize", () => {
+    forecast.setSize({ width: width(), height: 260 });
+    detections.setSize({ width: width(), height: 220 });
+  });
+  return { forecast, detections };
+}
+
+const charts = makeCharts();
+
+function band(x) {
+  if (!x) return "";
+  return `range ${percent(x.lo)} to ${percent(x.hi)} %`;
+}
+
+function showForecast(f) {
+  state.forecast = f;
+  $("now").textContent = clockText(f.now_s);
+  const b = f.blocked_fraction || {};
+  $("blocked").textContent = percent(b.mean);
+  $("blocked-range").textContent = band(b);
+  const c = f.clear_time_s || {};
+  if (c.mean === null || c.mean === undefined) {
+    $("clear-in").textContent = "--";
+    $("clear-at").textContent = "";
+  } else if (c.mean <= f.now_s && (b.mean || 0) === 0) {
+    $("clear-in").textContent = "clear";
+    $("clear-at").textContent = f.emboli ? `clear since ${duration(c.mean)} case time` : "no bubbles yet";
+  } else {
+    $("clear-in").textContent = duration(c.mean - f.now_s);
+    $("clear-at").textContent = `at ${duration(c.mean)} case time (range ${duration(c.lo)} to ${duration(c.hi)})`;
+  }
+  const rows = Object.entries(f.over_threshold || {}).map(([k, v]) => [parseFloat(k), v]).sort((a, b) => a[0] - b[0]);
+  $("shares").innerHTML = "";
+  for (const [seconds, v] of rows) {
+    const tr = document.createElement("tr");
+    tr.innerHTML = `<th></th><td class="value"></td><td class="band"></td>`;
+    tr.children[0].textContent = thresholdText(seconds);
+    tr.children[1].textContent = `${percent(v.mean)} %`;
+    tr.children[2].textContent = `${percent(v.lo)} to ${percent(v.hi)} %`;
+    $("shares").appendChild(tr);
+  }
+  $("count").textContent = f.emboli;
+  const done = f.members_done, all = f.members;
+  $("members").textContent = done >= all
+    ? `Based on all ${all} simulations of this case. Ranges hold 95% of them. The forecast assumes no more bubbles.`
+    : `Based on ${done} of ${all} simulations so far (more are running). Ranges hold 95% of them. The forecast assumes no more bubbles.`;
+  const p = f.forecast || {};
+  const t = (p.time_s || []).map((s) => s / 60);
+  const pc = (a) => (a || []).map((x) => (x === null ? null : 100 * x));
+  charts.forecast.setData(t.length ? [t, pc(p.mean), pc(p.lo), pc(p.hi)]
+                                   : [[f.now_s / 60], [100 * (b.mean || 0)], [100 * (b.lo || 0)], [100 * (b.hi || 0)]]);
+}
+
+function showDetections(points) {
+  state.points = points;
+  charts.detections.setData([points.map((p) => p[0] / 60), points.map((p) => p[1])]);
+  if (points.length) {
+    const last = points.reduce((a, p) => (p[0] >= a[0] ? p : a));
+    const largest = Math.max(...points.map((p) => p[1]));
+    $("last-bubble").textContent = `latest ${last[1].toFixed(0)} µm at ${clockText(last[0])}; largest ${largest.toFixed(0)} µm`;
+  } else {
+    $("last-bubble").textContent = "none yet";
+  }
+}
+
+function showNotices(list) {
+  const ul = $("notices");
+  ul.innerHTML = "";
+  for (const n of list.slice(-5).reverse()) {
+    const li = document.createElement("li");
+    li.textContent = `${new Date(n.at * 1000).toLocaleTimeString()}: ${n.text}`;
+    ul.appendChild(li);
+  }
+}
+
+function setLink(kind, text) {
+  const el = $("link");
+  el.className = `link ${kind}`;
+  el.textContent = text;
+}
+
+function connect() {
+  const source = new EventSource("/api/events");
+  source.addEventListener("open", () => setLink("live", "live"));
+  source.addEventListener("error", () => setLink("lost", "connection lost: retrying"));
+  source.addEventListener("forecast", (e) => { setLink("live", "live"); showForecast(JSON.parse(e.data)); });
+  source.addEventListener("detections", (e) => showDetections(JSON.parse(e.data).points));
+  source.addEventListener("notices", (e) => showNotices(JSON.parse(e.data).notices));
+}
+
+connect();
