@@ -29,6 +29,8 @@ class FakeMonitor:
                 raise InvalidValue(f"item {i}, field time_s = {item['time_s']!r}: must lie in [0, 1e+06] s")
             if ("diameter_um" in item) == ("radius_mm" in item):
                 raise InvalidValue(f"item {i}: give one of diameter_um or radius_mm")
+            if not 0 < item.get("diameter_um", 1) <= 2e4:
+                raise InvalidValue(f"item {i}, field diameter_um = {item['diameter_um']!r}: must lie in (0, 20000] um")
         with self.lock:
             fresh = [dict(it, time_s=it.get("time_s", self.time)) for it in batch if it.get("id") is None or it["id"] not in self.ids]
             self.ids.update(it["id"] for it in fresh if it.get("id") is not None)

@@ -222,10 +222,10 @@ class _Feed(threading.Thread):
     def __init__(self, monitor, notices: Notices, label: str):
         super().__init__(name=f"embolus-{label}", daemon=True)
         self.monitor, self.notices = monitor, notices
-        self._stop = threading.Event()
+        self._halt = threading.Event()
 
     def stop(self) -> None:
-        self._stop.set()
+        self._halt.set()
 
     def run(self):
         try:
@@ -293,7 +293,7 @@ class Follower(_Feed):
 
     def feed(self):
         fh, waited = None, False
-        while not self._stop.is_set():
+        while not self._halt.is_set():
             if fh is None:
                 try:
                     fh = open(self.path, "rb")
@@ -301,11 +301,11 @@ class Follower(_Feed):
                     if not waited:
                         self.notices.add(f"--follow {self.name_}: waiting for the file to appear")
                         waited = True
-                    self._stop.wait(self.poll_s)
+                    self._halt.wait(self.poll_s)
                     continue
                 except OSError as exc:
                     self.notices.add(f"--follow {self.name_}: cannot be read ({exc.strerror}); trying again")
-                    self._stop.wait(5.0)
+                    self._halt.wait(5.0)
                     continue
                 pending, number, header, header_bad = b"", 0, None, False
             data = fh.read()
@@ -315,7 +315,7 @@ class Follower(_Feed):
                     fh.close()
                     fh = None
                     continue
-                self._stop.wait(self.poll_s)
+                self._halt.wait(self.poll_s)
                 continue
             *lines, pending = (pending + data).split(b"\n")
             items = []
@@ -422,7 +422,7 @@ class Replayer(_Feed):
         pending = list(self.detections)
         self.notices.add(f"replaying {self.name_}: {len(pending)} detections at {self.speed:g} times real time, "
                          f"from {origin / 60:.1f} min")
-        while not self._stop.is_set():
+        while not self._halt.is_set():
             now = origin + (time.monotonic() - start) * self.speed
             due = [d for d in pending if d["time_s"] <= now]
             if due:
@@ -436,7 +436,7 @@ class Replayer(_Feed):
             except ValueError:  # another source moved the clock past the replay's
                 pass
             wait = self.tick_s if not pending else min(self.tick_s, max(0.0, (pending[0]["time_s"] - now) / self.speed))
-            self._stop.wait(wait)
+            self._halt.wait(wait)
 
 
 class Broadcaster:

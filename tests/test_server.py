@@ -1,0 +1,418 @@
+"""The monitor's HTTP layer (issue 10, items 2, 3 and 8): the API, its errors, its security, and the feeds.
+
+The server runs for real (uvicorn on a free loopback port) and is spoken to over sockets. Most tests
+serve a stand-in monitor (tests/fake_monitor.py), so that what is tested is the HTTP layer alone.
+"""
+
+import hmac
+import http.client
+import json
+import os
+import socket
+import time
+
+import pytest
+
+from embolus import server as server_module
+from embolus.server import MAX_BODY, Follower, MonitorServer, Notices, Replayer, check_bind
+from embolus.validation import InvalidValue
+
+from .fake_monitor import FakeMonitor
+
+EXAMPLES = os.path.join(os.path.dirname(__file__), "..", "examples")
+TOKEN = "s3cret-token-for-tests"
+
+
+@pytest.fixture
+def served():
+    started = []
+
+    def start(monitor=None, **kwargs):
+        monitor = monitor or FakeMonitor()
+        s = MonitorServer(monitor, port=0, notices=Notices(stream=None), poll_s=0.05, **kwargs).start()
+        started.append(s)
+        return s, monitor
+
+    yield start
+    for s in started:
+        s.stop()
+
+
+def call(s, method, path, body=None, headers=None, timeout=10):
+    host, port = s.socket.getsockname()[:2]
+    c = http.client.HTTPConnection(host, port, timeout=timeout)
+    if body is not None and not isinstance(body, bytes):
+        body = json.dumps(body).encode()
+    hdrs = {"Content-Type": "application/json"} if body is not None else {}
+    hdrs.update(headers or {})
+    c.request(method, path, body=body, headers=hdrs)
+    r = c.getresponse()
+    data = r.read()
+    c.close()
+    return r.status, dict(r.getheaders()), data
+
+
+def one_line_error(data) -> str:
+    text = data.decode()
+    assert "\n" not in text.strip() and "Traceback" not in text, text
+    doc = json.loads(text)
+    assert list(doc) == ["error"] and doc["error"], doc
+    return doc["error"]
+
+
+def test_a_detection_or_a_list_is_taken_and_a_repeated_id_counted_once(served):
+    s, m = served()
+    assert call(s, "POST", "/api/emboli", {"time_s": 1.0, "diameter_um": 50, "id": "a"})[0] == 200
+    status, _, data = call(s, "POST", "/api/emboli", [{"time_s": 2.0, "radius_mm": 0.02, "id": "b"},
+                                                      {"time_s": 1.0, "diameter_um": 50, "id": "a"}])
+    assert status == 200 and json.loads(data) == {"accepted": 1, "duplicates": 1, "emboli": 2}
+    assert [it["id"] for it in m.items] == ["a", "b"]
+
+
+def test_a_bad_item_is_a_400_that_names_it_and_keeps_nothing(served):
+    s, m = served()
+    status, _, data = call(s, "POST", "/api/emboli", [{"time_s": 1.0, "diameter_um": 50}, {"time_s": "soon", "diameter_um": 50}])
+    assert status == 400
+    message = one_line_error(data)
+    assert "item 1" in message and "time_s" in message
+    assert m.items == []
+
+
+@pytest.mark.parametrize("body, content_type, status, words", [
+    (b'{"time_s": 1,', "application/json", 400, "not valid JSON"),
+    (b"", "application/json", 400, "not valid JSON"),
+    (b'{"time_s": NaN, "diameter_um": 5}', "application/json", 400, "NaN"),
+    (b'{"time_s": Infinity, "diameter_um": 5}', "application/json", 400, "Infinity"),
+    (b'{"time_s": 1e999, "diameter_um": 5}', "application/json", 400, "finite"),
+    (b'{"time_s": ' + b"9" * 5000 + b', "diameter_um": 5}', "application/json", 400, "not valid JSON"),
+    (b"[" * 100000 + b"]" * 100000, "application/json", 400, "not valid JSON"),
+    (b'"a string"', "application/json", 400, "not str"),
+    (b"42", "application/json", 400, "not int"),
+    (b'{"time_s": 1, "diameter_um": 5}', "text/plain", 415, "application/json"),
+    (b'{"time_s": 1, "diameter_um": 5}', None, 415, "application/json"),
+    (b'{"time_s": 1, "diameter_um": 5}', "application/x-www-form-urlencoded", 415, "application/json"),
+    (b'\xff\xfe{"time_s": 1}', "application/json", 400, "UTF-8"),
+    (b'{"time_s": {"nested": [1, {"junk": null}]}, "diameter_um": 5}', "application/json", 400, "time_s"),
+])
+def test_hostile_bodies_get_one_line_json_and_change_nothing(served, body, content_type, status, words):
+    s, m = served()
+    headers = {"Content-Type": content_type} if content_type else {}
+    host, port = s.socket.getsockname()[:2]
+    c = http.client.HTTPConnection(host, port, timeout=10)
+    c.putrequest("POST", "/api/emboli")
+    for k, v in headers.items():
+        c.putheader(k, v)
+    c.putheader("Content-Length", str(len(body)))
+    c.endheaders(body)
+    r = c.getresponse()
+    assert r.status == status
+    assert words in one_line_error(r.read())
+    assert m.items == []
+
+
+@pytest.mark.parametrize("method, path, status", [
+    ("GET", "/nowhere", 404), ("GET", "/api/emboli", 405), ("DELETE", "/api/forecast", 405),
+    ("PUT", "/api/clock", 405), ("GET", "/static/missing.js", 404), ("GET", "/static/../server.py", 404),
+    ("GET", "/static/%2e%2e/server.py", 404), ("GET", "/static/vendor/../../cli.py", 404), ("OPTIONS", "/api/emboli", 405),
+])
+def test_unknown_paths_and_wrong_methods_get_one_line_json(served, method, path, status):
+    s, _ = served()
+    got, _, data = call(s, method, path)
+    assert got == status
+    one_line_error(data)
+
+
+def test_the_dashboard_and_its_files_are_served_from_the_package(served):
+    s, _ = served()
+    status, headers, page = call(s, "GET", "/")
+    assert status == 200 and headers["content-type"].startswith("text/html")
+    for asset in ("/static/dashboard.js", "/static/dashboard.css", "/static/vendor/uplot/uPlot.iife.min.js"):
+        assert asset.encode() in page
+        got, h, body = call(s, "GET", asset)
+        assert got == 200 and len(body) > 500 and h["x-content-type-options"] == "nosniff"
+    assert b"http://" not in page and b"https://" not in page  # nothing fetched from elsewhere
+
+
+def test_the_forecast_is_the_monitors(served):
+    s, m = served()
+    call(s, "POST", "/api/emboli", {"time_s": 3.0, "diameter_um": 50})
+    status, _, data = call(s, "GET", "/api/forecast")
+    assert status == 200 and json.loads(data) == json.loads(json.dumps(m.forecast()))
+
+
+def test_the_clock_is_moved_by_post_and_refuses_going_back_or_junk(served):
+    s, m = served()
+    status, _, data = call(s, "POST", "/api/clock", {"time_s": 60})
+    assert status == 200 and json.loads(data) == {"now_s": 60.0} and m.now_s() == 60.0
+    for body, words in (({"time_s": 30}, "never goes back"), ({"time_s": "x"}, "must be a number"), ({"time_s": True}, "must be a number"),
+                        ({"t": 1}, "time_s"), ([60], "time_s"), ({"time_s": 70, "extra": 1}, "time_s")):
+        status, _, data = call(s, "POST", "/api/clock", body)
+        assert status == 400 and words in one_line_error(data), body
+    assert m.now_s() == 60.0
+
+
+def test_a_wall_clock_refuses_post_clock(served):
+    s, m = served(FakeMonitor(clock="wall"))
+    status, _, data = call(s, "POST", "/api/clock", {"time_s": 5})
+    assert status == 400 and "wall clock" in one_line_error(data)
+
+
+# --- security (issue item 8) -----------------------------------------------------------------------
+
+
+def test_the_default_binding_is_loopback():
+    s = MonitorServer(FakeMonitor(), port=0, notices=Notices(stream=None))
+    try:
+        assert s.socket.getsockname()[0] == "127.0.0.1"
+    finally:
+        s.socket.close()
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "::", "192.168.1.20", "example.org"])
+def test_any_other_address_needs_a_token(host):
+    with pytest.raises(InvalidValue, match="--token is required"):
+        check_bind(host, 8050, None)
+    check_bind(host, 8050, TOKEN)
+
+
+@pytest.mark.parametrize("token", ["short", "has a space in it", "tab\tinside-it-too", "non-ascii-é-token-x"])
+def test_a_weak_or_unsendable_token_is_refused(token):
+    with pytest.raises(InvalidValue, match="--token"):
+        check_bind("0.0.0.0", 8050, token)
+
+
+def test_with_a_token_every_post_needs_it(served, monkeypatch):
+    compared = []
+    real = hmac.compare_digest
+    monkeypatch.setattr(server_module.hmac, "compare_digest", lambda a, b: compared.append(1) or real(a, b))
+    s, m = served(token=TOKEN)
+    item = {"time_s": 1.0, "diameter_um": 50}
+    for headers in ({}, {"Authorization": "Bearer wrong-token-123456"}, {"Authorization": f"Bearer {TOKEN}x"},
+                    {"Authorization": TOKEN}, {"Authorization": f"Basic {TOKEN}"}, {"Authorization": f"bearer {TOKEN[:-1]}"}):
+        for path, body in (("/api/emboli", item), ("/api/clock", {"time_s": 5})):
+            status, h, data = call(s, "POST", path, body, headers)
+            assert status == 401 and h.get("www-authenticate") == "Bearer", headers
+            one_line_error(data)
+    assert m.items == [] and m.now_s() == 0.0
+    assert call(s, "POST", "/api/emboli", item, {"Authorization": f"Bearer {TOKEN}"})[0] == 200
+    assert call(s, "GET", "/api/forecast")[0] == 200  # reading needs no token
+    assert len(compared) == 13  # every POST compared in constant time
+
+
+def test_a_401_comes_before_the_body_is_read(served):
+    s, _ = served(token=TOKEN)
+    status, _, _ = call(s, "POST", "/api/emboli", b"x" * (2 * MAX_BODY))
+    assert status == 401
+
+
+def test_a_body_of_exactly_the_limit_is_read(served):
+    s, m = served()
+    body = b'{"time_s": 1, "diameter_um": 5}'
+    status, _, _ = call(s, "POST", "/api/emboli", body + b" " * (MAX_BODY - len(body)))
+    assert status == 200 and len(m.items) == 1
+
+
+def recv_reply(sock) -> bytes:
+    """One HTTP reply, read until its body is complete or the server closes."""
+    reply = b""
+    while b"\r\n\r\n" not in reply or len(reply.split(b"\r\n\r\n", 1)[1]) < int(
+            reply.lower().split(b"content-length: ", 1)[1].split(b"\r\n", 1)[0] if b"content-length: " in reply.lower() else 0):
+        part = sock.recv(65536)
+        if not part:
+            break
+        reply += part
+    return reply
+
+
+def test_a_declared_length_over_the_limit_is_413_at_once(served):
+    s, m = served()
+    host, port = s.socket.getsockname()[:2]
+    with socket.create_connection((host, port), timeout=10) as sock:
+        sock.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                     b"Content-Length: %d\r\n\r\n" % (MAX_BODY + 1))
+        reply = recv_reply(sock)  # answered without a byte of the body sent
+    assert reply.startswith(b"HTTP/1.1 413") and b'"error"' in reply
+    assert m.calls == 0
+
+
+def test_a_streamed_body_is_cut_off_at_the_limit_while_it_streams(served):
+    s, m = served()
+    host, port = s.socket.getsockname()[:2]
+    with socket.create_connection((host, port), timeout=10) as sock:
+        sock.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                     b"Transfer-Encoding: chunked\r\n\r\n")
+        chunk = b" " * 65536
+        sent = 0
+        try:
+            while sent <= MAX_BODY + 2 * len(chunk):  # more than the limit, and never the last chunk
+                sock.sendall(b"%x\r\n%s\r\n" % (len(chunk), chunk))
+                sent += len(chunk)
+        except OSError:
+            pass  # the server may close its side once it has answered
+        sock.settimeout(5)
+        reply = recv_reply(sock)  # the body never ended: only a server that stopped reading answers
+    assert reply.startswith(b"HTTP/1.1 413"), reply[:80]
+    assert m.calls == 0
+
+
+def test_no_cors_headers_even_when_asked(served):
+    s, _ = served()
+    origin = {"Origin": "https://evil.example"}
+    for method, path, body in (("GET", "/api/forecast", None), ("POST", "/api/emboli", {"time_s": 1, "diameter_um": 5}),
+                               ("OPTIONS", "/api/emboli", None), ("GET", "/", None)):
+        headers = dict(origin, **({"Access-Control-Request-Method": "POST"} if method == "OPTIONS" else {}))
+        _, h, _ = call(s, method, path, body, headers)
+        assert not [k for k in h if k.lower().startswith("access-control-")], (method, path, h)
+
+
+def test_nothing_from_a_request_becomes_a_file(served, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    opened = []
+    real_open = open
+
+    def spy(path, *args, **kwargs):
+        opened.append(str(path))
+        return real_open(path, *args, **kwargs)
+
+    s, m = served()
+    monkeypatch.setattr("builtins.open", spy)
+    for name in ("../../../../etc/passwd", "/etc/passwd", "x.csv", "..\\..\\boot.ini", "journal.jsonl"):
+        call(s, "POST", "/api/emboli", {"time_s": 1.0, "diameter_um": 5, "id": name})
+        call(s, "GET", f"/static/{name}")
+        call(s, "GET", f"/{name}")
+    assert opened == [] and os.listdir(tmp_path) == []
+
+
+# --- events ------------------------------------------------------------------------------------------
+
+
+def read_events(sock_file, until, timeout=10):
+    """Server-sent events as (kind, data) until ``until(kind, data)`` is true."""
+    deadline = time.monotonic() + timeout
+    kind, seen = None, []
+    while time.monotonic() < deadline:
+        line = sock_file.readline().decode().rstrip("\n")
+        if line.startswith("event: "):
+            kind = line[7:]
+        elif line.startswith("data: "):
+            data = json.loads(line[6:])
+            seen.append((kind, data))
+            if until(kind, data):
+                return seen
+    raise AssertionError(f"no such event within {timeout} s; saw {[k for k, _ in seen]}")
+
+
+def test_events_push_the_forecast_and_the_detections_as_they_change(served):
+    s, m = served()
+    host, port = s.socket.getsockname()[:2]
+    with socket.create_connection((host, port), timeout=10) as sock:
+        sock.sendall(b"GET /api/events HTTP/1.0\r\nHost: x\r\n\r\n")
+        f = sock.makefile("rb")
+        head = b""
+        while not head.endswith(b"\r\n\r\n"):
+            head += f.readline()
+        assert b"200" in head.split(b"\r\n")[0] and b"text/event-stream" in head
+        first = read_events(f, lambda k, d: k == "notices")
+        assert {k for k, _ in first} == {"forecast", "detections", "notices"}
+        assert call(s, "POST", "/api/emboli", {"time_s": 90.0, "diameter_um": 120})[0] == 200
+        wanted = {("detections", json.dumps({"points": [[90.0, 120.0]]})), ("forecast", json.dumps(m.forecast()))}
+        got = set()
+        read_events(f, lambda k, d: got.add((k, json.dumps(d))) or wanted <= got)
+
+
+# --- the feeds -----------------------------------------------------------------------------------------
+
+
+def wait_for(condition, timeout=10):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.02)
+
+
+def test_follow_reads_complete_lines_only_and_reports_bad_ones(tmp_path):
+    path = tmp_path / "doppler.csv"
+    m, notes = FakeMonitor(), Notices(stream=None)
+    feed = Follower(str(path), m, notes, poll_s=0.02)
+    feed.start()
+    try:
+        wait_for(lambda: any("waiting" in t for _, _, t in notes.latest()))
+        with open(path, "w") as fh:
+            fh.write("# exported by the Doppler\ntime_s,diameter_um\n10.0,50\n11.0,6")  # the last line is still being written
+            fh.flush()
+            wait_for(lambda: len(m.items) == 1)
+            time.sleep(0.1)
+            assert [it["time_s"] for it in m.items] == [10.0]
+            fh.write("0\n12.0,abc\n13.0,1e9\n14.0,70\n\n")
+            fh.flush()
+            wait_for(lambda: len(m.items) == 3)
+        assert [(it["time_s"], it["diameter_um"]) for it in m.items] == [(10.0, 50.0), (11.0, 60.0), (14.0, 70.0)]
+        wait_for(lambda: len([t for _, _, t in notes.latest() if "skipped" in t]) == 2)
+        bad = [t for _, _, t in notes.latest() if "skipped" in t]
+        assert "line 5" in bad[0] and "'abc' is not a number" in bad[0] and "line 6" in bad[1]
+    finally:
+        feed.stop()
+        feed.join(5)
+    assert not feed.is_alive()
+    again = Follower(str(path), m, notes, poll_s=0.02)  # a restarted monitor follows the same file: nothing counted twice
+    again.start()
+    try:
+        time.sleep(0.3)
+        assert len(m.items) == 3 and m.calls > 3
+    finally:
+        again.stop()
+        again.join(5)
+
+
+def test_follow_starts_again_when_the_file_is_replaced(tmp_path):
+    path = tmp_path / "doppler.csv"
+    path.write_text("time_s,radius_mm\n1.0,0.01\n2.0,0.02\n")
+    m, notes = FakeMonitor(), Notices(stream=None)
+    feed = Follower(str(path), m, notes, poll_s=0.02)
+    feed.start()
+    try:
+        wait_for(lambda: len(m.items) == 2)
+        path.write_text("time_s,radius_mm\n3.0,0.03\n")
+        wait_for(lambda: len(m.items) == 3)
+        assert any("from the start" in t for _, _, t in notes.latest())
+    finally:
+        feed.stop()
+        feed.join(5)
+
+
+def test_follow_names_a_header_without_sizes(tmp_path):
+    path = tmp_path / "doppler.csv"
+    path.write_text("time_s,size\n1.0,5\n")
+    m, notes = FakeMonitor(), Notices(stream=None)
+    feed = Follower(str(path), m, notes, poll_s=0.02)
+    feed.start()
+    try:
+        wait_for(lambda: any("header" in t for _, _, t in notes.latest()))
+        assert m.items == [] and "diameter_um or radius_mm" in notes.latest()[-1][2]
+    finally:
+        feed.stop()
+        feed.join(5)
+
+
+def test_replay_gives_every_detection_on_time_and_resumes_without_counting_twice():
+    path = os.path.join(EXAMPLES, "emboli.csv")
+    m, notes = FakeMonitor(), Notices(stream=None)
+    feed = Replayer(path, m, notes, speed=20000.0, tick_s=0.01)
+    total = len(feed.detections)
+    feed.start()
+    try:
+        wait_for(lambda: len(m.items) == total, timeout=30)
+        last = feed.detections[-1]["time_s"]
+        wait_for(lambda: m.now_s() > last)
+    finally:
+        feed.stop()
+        feed.join(5)
+    assert [it["id"] for it in m.items] == [f"replay-{k}" for k in range(1, total + 1)]
+    again = Replayer(path, m, notes, speed=20000.0, tick_s=0.01)
+    again.start()
+    try:
+        wait_for(lambda: any("all" in t for _, _, t in notes.latest()[-1:]))
+    finally:
+        again.stop()
+        again.join(5)
+    assert len(m.items) == total
