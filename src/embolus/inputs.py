@@ -12,13 +12,20 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 import os
+from typing import NamedTuple
 
 import numpy as np
 
 from .validation import RANGES, InvalidType, InvalidValue
 
 SIZE_COLUMNS = ("diameter_um", "radius_mm")
+#: each size column's value times this is the radius in mm
+TO_RADIUS_MM = {"diameter_um": 0.5e-3, "radius_mm": 1.0}
+#: the longest id of a detection, and the characters it may hold (no separator of a CSV file, no comment sign)
+ID_MAX = 64
+ID_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789._:-")
 
 
 def check_path(name: str, value) -> str | None:
@@ -43,6 +50,103 @@ def _data_lines(path: str) -> list[int]:
     with open(path, encoding="utf-8", errors="replace", newline="") as fh:
         lines = fh.read().splitlines()
     return [i for i, line in enumerate(lines, 1) if line.strip() and not line.startswith("#")]
+
+
+def outside(values: np.ndarray, key: str) -> np.ndarray:
+    """Where ``values`` lie outside the physical range :data:`~embolus.validation.RANGES` of ``key``."""
+    r = RANGES[key]
+    return (values <= r.low if r.strict else values < r.low) | (values > r.high)
+
+
+def range_rule(key: str, scale: float = 1.0) -> str:
+    """What :func:`outside` allows, in words, for a quantity given in units of 1 / ``scale`` of ``key``'s."""
+    r = RANGES[key]
+    unit = f" {r.unit}" if r.unit and scale == 1.0 else ""
+    return f"must lie in [{r.low / scale:g}, {r.high / scale:g}]{unit} ({r.why})"
+
+
+def size_problem(present) -> str:
+    """What is wrong when ``present`` (the size columns given) is not exactly one of :data:`SIZE_COLUMNS`."""
+    return "both given: keep one" if present else "missing: give one of them"
+
+
+class Detection(NamedTuple):
+    """One detected embolus: its time (s; None: not given), initial radius (mm), id (None: none) and
+    the size as given (its column and value)."""
+
+    time_s: float | None
+    radius_mm: float
+    id: str | None
+    size_column: str
+    size: float
+
+
+def _item_number(where: str, name: str, value, low: float = 0.0) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InvalidType(f"{where}.{name} = {value!r:.80}: must be a number")
+    x = float(value)
+    if not math.isfinite(x):
+        raise InvalidValue(f"{where}.{name} = {value!r}: must be a finite number")
+    if x < low:
+        raise InvalidValue(f"{where}.{name} = {value!r}: must not be below {low:g}")
+    return x
+
+
+def check_detection(where: str, item) -> Detection:
+    """One detection given as a mapping (a JSON object), checked as a row of an emboli file is:
+    ``time_s`` (optional here), exactly one of ``diameter_um`` (um) or ``radius_mm`` (mm), and an
+    optional ``id`` (1 to :data:`ID_MAX` letters, digits or ``._:-``). Other keys are ignored, as
+    other columns of a file are.
+
+    Parameters
+    ----------
+    where : str
+        How the error messages name the item, e.g. ``"emboli[3]"``.
+    item : dict
+        The detection.
+
+    Returns
+    -------
+    Detection
+        Its time (s, None when not given), radius (mm), id and size as given.
+
+    Raises
+    ------
+    InvalidValue, InvalidType
+        Naming ``where`` and the field, the value and what is allowed.
+
+    Examples
+    --------
+    >>> check_detection("emboli[0]", {"time_s": 12.5, "diameter_um": 40, "id": "a1"})
+    Detection(time_s=12.5, radius_mm=0.02, id='a1', size_column='diameter_um', size=40.0)
+    >>> check_detection("emboli[1]", {"radius_mm": -1})
+    Traceback (most recent call last):
+    ...
+    embolus.validation.InvalidValue: emboli[1].radius_mm = -1: must not be below 0
+    """
+    if not isinstance(item, dict):
+        raise InvalidType(f"{where} = {item!r:.80}: must be an object with time_s, one of diameter_um or radius_mm, "
+                          "and an optional id")
+    time_s = item.get("time_s")
+    if time_s is not None:
+        time_s = _item_number(where, "time_s", time_s)
+        if outside(np.array([time_s]), "time_s")[0]:
+            raise InvalidValue(f"{where}.time_s = {item['time_s']!r}: {range_rule('time_s')}")
+    present = [c for c in SIZE_COLUMNS if item.get(c) is not None]
+    if len(present) != 1:
+        raise InvalidValue(f"{where}.{' or '.join(SIZE_COLUMNS)}: {size_problem(present)}")
+    column = present[0]
+    size = _item_number(where, column, item[column])
+    radius = float(np.float64(size) * TO_RADIUS_MM[column])  # as a file's column is scaled
+    if outside(np.array([radius]), "r_min")[0]:
+        raise InvalidValue(f"{where}.{column} = {item[column]!r}: {range_rule('r_min', TO_RADIUS_MM[column])}")
+    ident = item.get("id")
+    if ident is not None:
+        if not isinstance(ident, str):
+            raise InvalidType(f"{where}.id = {ident!r:.80}: must be a string")
+        if not 0 < len(ident) <= ID_MAX or not ID_CHARS.issuperset(ident):
+            raise InvalidValue(f"{where}.id = {ident[:ID_MAX + 1]!r}: must be 1 to {ID_MAX} letters, digits or ._:-")
+    return Detection(time_s, radius, ident, column, size)
 
 
 class _Table:
@@ -108,13 +212,10 @@ class _Table:
 
     def within(self, column: str, values: np.ndarray, key: str, scale: float = 1.0) -> np.ndarray:
         """``values`` (the column times ``scale``), refused naming the row unless within the range of ``key``."""
-        r = RANGES[key]
-        bad = (values <= r.low if r.strict else values < r.low) | (values > r.high)
+        bad = outside(values, key)
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
-            unit = f" {r.unit}" if r.unit else ""
-            self.fail(row, column, f"{self.frame[column].iloc[row].strip()}: must lie in [{r.low / scale:g}, {r.high / scale:g}]"
-                                   f"{'' if scale != 1.0 else unit} ({r.why})")
+            self.fail(row, column, f"{self.frame[column].iloc[row].strip()}: {range_rule(key, scale)}")
         return values
 
     def ordered_times(self, strict: bool) -> np.ndarray:
@@ -130,13 +231,12 @@ class _Table:
     def radii_mm(self) -> np.ndarray:
         present = [c for c in SIZE_COLUMNS if self.has(c)]
         if len(present) != 1:
-            what = "both given: keep one" if present else "missing: give one of them"
-            self.fail(None, " or ".join(SIZE_COLUMNS), what)
+            self.fail(None, " or ".join(SIZE_COLUMNS), size_problem(present))
         values = self.numbers(present[0])
         if present[0] == "diameter_um":
-            values = values * 0.5e-3
+            values = values * TO_RADIUS_MM["diameter_um"]
             values.flags.writeable = False
-        return self.within(present[0], values, "r_min", 0.5e-3 if present[0] == "diameter_um" else 1.0)
+        return self.within(present[0], values, "r_min", TO_RADIUS_MM[present[0]])
 
 
 @functools.lru_cache(maxsize=16)

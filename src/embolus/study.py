@@ -27,7 +27,7 @@ from .simulation import check_seed, new_seed, simulate
 from .store import StoredRun, Store, stored_run
 from .validation import InvalidType, check_range
 
-__all__ = ["Part", "StoredRun", "check_study_args", "run_member", "run_study", "stored_run", "study_attrs"]
+__all__ = ["Part", "StoredRun", "check_study_args", "member_record", "run_member", "run_study", "stored_run", "study_attrs"]
 
 SEEDING = "member k uses child k of numpy SeedSequence(seed)"
 
@@ -53,10 +53,16 @@ def run_member(scenario: Scenario, seed: int, member: int, keep_terminals: bool 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LargerThanRoot)
         r = simulate(scenario, seed=seed, member=member)
+    record = member_record(r, scenario, keep_terminals)
+    record["wider_than_root"] = [str(w.message) for w in caught if issubclass(w.category, LargerThanRoot)][:1]
+    return record
+
+
+def member_record(r, scenario: Scenario, keep_terminals: bool = False) -> dict:
+    """A run's :class:`~embolus.results.RunResult` reduced to what a study keeps of a member."""
     s = r.summary
     record = {name: (math.nan if s[name] is None else s[name]) for name in SCALARS}
-    record["member"] = member
-    record["wider_than_root"] = [str(w.message) for w in caught if issubclass(w.category, LargerThanRoot)][:1]
+    record["member"] = s["member"]
     record["over_threshold"] = np.array([s["over_threshold"][threshold_key(t)] for t in scenario.thresholds])
     for name in SERIES:
         record[name] = r.series(name)

@@ -1,0 +1,344 @@
+"""The monitor's journal: an append-only JSON Lines file that never loses an accepted detection.
+
+The first line is the header: what made the journal (``embolus journal``, the version), the
+scenario (``Scenario.to_dict``), the seed, the number of members, the clock (``wall`` or
+``data``) and, under the wall clock, the moment it started (s since the epoch). Every later
+line is one :meth:`Journal.append`: ``{"records": [...]}``, written, flushed and fsync'd
+before ``append`` returns, so a batch is in the file whole or not at all. A crash in the
+middle of a line leaves a last line without its end; :meth:`Journal.open` cuts it off and
+says so in :attr:`Journal.recovered` (that batch was never acknowledged).
+
+A record is a detection (``time_s``, ``radius_mm``, optionally ``id``, the size as given and
+``stamped`` when the monitor gave it its time) or a move of the data clock (``clock_s``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ._version import __version__
+from .fileio import atomic_path
+from .inputs import ID_CHARS, ID_MAX
+from .scenario import Scenario
+from .simulation import check_seed, new_seed
+from .validation import InvalidType, InvalidValue, check_choice, check_range
+
+__all__ = ["CLOCKS", "Journal"]
+
+TITLE = "embolus journal"
+FORMAT = 1
+CLOCKS = ("wall", "data")
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make a new name in ``folder`` durable (a no-op where folders cannot be opened)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _lock(fh, where: str) -> None:
+    """One monitor per journal: an exclusive lock held while it is open (POSIX; elsewhere none)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise InvalidValue(f"{where}: is in use by another monitor (one journal, one monitor)") from None
+
+
+def _is_record(r) -> bool:
+    if not isinstance(r, dict):
+        return False
+    if "clock_s" in r:
+        return isinstance(r["clock_s"], (int, float)) and math.isfinite(r["clock_s"])
+    ident = r.get("id")
+    return (isinstance(r.get("time_s"), (int, float)) and isinstance(r.get("radius_mm"), (int, float))
+            and math.isfinite(r["time_s"]) and math.isfinite(r["radius_mm"])
+            and (ident is None or (isinstance(ident, str) and 0 < len(ident) <= ID_MAX and ID_CHARS.issuperset(ident))))
+
+
+class Journal:
+    """An open journal (use :meth:`open`): its header, its records and :meth:`append`.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> from embolus import Scenario
+    >>> path = os.path.join(tempfile.mkdtemp(), "case.jsonl")
+    >>> j = Journal.open(path, Scenario(levels=6), seed=1, members=4, clock="data")
+    >>> j.append([{"time_s": 12.0, "radius_mm": 0.02, "id": "a1"}])
+    >>> [d["id"] for d in j.detections()], j.seed, j.members
+    (['a1'], 1, 4)
+    >>> j.close()
+    """
+
+    def __init__(self, path: Path, header: dict, records: list, fh, recovered: str | None):
+        self.path = path
+        self.header = header
+        self._records = records
+        self._fh = fh
+        self._lock = threading.Lock()
+        #: a message when the last line was cut short by a crash and removed; else None
+        self.recovered = recovered
+
+    @property
+    def seed(self) -> int:
+        return int(self.header["seed"])
+
+    @property
+    def members(self) -> int:
+        return int(self.header["members"])
+
+    @property
+    def clock(self) -> str:
+        return self.header["clock"]
+
+    @property
+    def start_epoch_s(self) -> float | None:
+        """Under the wall clock, when the monitor first started (s since the epoch); else None."""
+        return self.header.get("start_epoch_s")
+
+    @classmethod
+    def open(cls, path, scenario: Scenario, *, seed: int | None = None, members: int, clock: str = "wall") -> "Journal":
+        """Create the journal ``path``, or reopen it and check that it was made with these options.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The journal file (JSON Lines); its folder must exist.
+        scenario : Scenario
+            The monitor's scenario (without an emboli file).
+        seed : int or None
+            The ensemble's seed; None: the journal's own when it exists, else fresh entropy.
+        members : int
+            Members of the ensemble.
+        clock : {"wall", "data"}
+            The monitor's clock.
+
+        Returns
+        -------
+        Journal
+            Open for appending, locked against a second monitor; :attr:`recovered` says whether
+            a last line cut short by a crash was removed.
+
+        Raises
+        ------
+        InvalidValue
+            The journal was made with other options (naming the first that differs), is not a
+            journal of embolus, is corrupt before its last line, or is in use.
+        InvalidType
+            ``scenario`` is not a Scenario or ``path`` not a path.
+
+        Examples
+        --------
+        >>> import tempfile, os
+        >>> from embolus import Scenario
+        >>> path = os.path.join(tempfile.mkdtemp(), "case.jsonl")
+        >>> Journal.open(path, Scenario(levels=6), seed=1, members=4).close()
+        >>> Journal.open(path, Scenario(levels=6, pressure=50), seed=1, members=4)
+        Traceback (most recent call last):
+        ...
+        embolus.validation.InvalidValue: journal = '...case.jsonl': was made with pressure = 100.0, not 50.0; give the same options, or start another journal
+        """
+        if not isinstance(scenario, Scenario):
+            raise InvalidType(f"scenario = {scenario!r}: must be an embolus.Scenario")
+        if not isinstance(path, (str, os.PathLike)):
+            raise InvalidType(f"journal = {path!r}: must be the path of a file")
+        path = Path(path)
+        where = f"journal = {str(path)!r}"
+        members = check_range("members", members)
+        check_choice("clock", clock, CLOCKS)
+        if seed is not None:
+            seed = check_seed(seed)
+        if path.is_dir():
+            raise InvalidValue(f"{where}: is a folder, not a file")
+        folder = path.parent if str(path.parent) else Path(".")
+        if not folder.is_dir():
+            raise InvalidValue(f"{where}: folder {str(folder)!r} does not exist")
+        if not path.exists() or path.stat().st_size == 0:
+            header = {"title": TITLE, "format": FORMAT, "embolus_version": __version__,
+                      "seed": str(new_seed() if seed is None else seed), "members": members, "clock": clock,
+                      "scenario": scenario.to_dict()}
+            if clock == "wall":
+                header["start_epoch_s"] = time.time()
+            with atomic_path(path) as tmp:  # the header appears whole or not at all
+                with open(tmp, "w", encoding="utf-8") as fh:
+                    fh.write(json.dumps(header) + "\n")
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            _fsync_folder(folder)
+        try:
+            fh = open(path, "r+b")
+        except OSError as exc:
+            raise InvalidValue(f"{where}: cannot be opened ({exc.strerror})") from None
+        _lock(fh, where)
+        try:
+            header, records, recovered = cls._read(fh, where)
+            cls._check(header, where, scenario=scenario.to_dict(), seed=seed, members=members, clock=clock)
+        except BaseException:
+            fh.close()
+            raise
+        return cls(path, header, records, fh, recovered)
+
+    @staticmethod
+    def _read(fh, where: str):
+        data = fh.read()
+        lines = data.split(b"\n")
+        tail = lines.pop()  # after the last newline: b"" when the file ends whole
+        good = len(data) - len(tail)
+        cut = None
+        if tail:
+            cut = f"its last line was cut short ({len(tail)} bytes without an end, from a crash while it was written)"
+        parsed = []
+        for i, line in enumerate(lines):
+            try:
+                value = json.loads(line)
+            except (ValueError, UnicodeDecodeError):
+                value = None
+            ok = isinstance(value, dict) and (
+                (i == 0 and value.get("title") == TITLE) or
+                (i > 0 and isinstance(value.get("records"), list) and all(map(_is_record, value["records"]))))
+            if not ok:
+                if i == 0:
+                    raise InvalidValue(f"{where}: not a journal of embolus (its first line is not a journal's header)")
+                if i == len(lines) - 1 and cut is None:  # a whole last line that is not a record: cut short too
+                    good -= len(line) + 1
+                    cut = f"its last line was not a whole record ({len(line)} bytes, from a crash while it was written)"
+                    break
+                raise InvalidValue(f"{where}: line {i + 1} is not a record of the journal; the journal is damaged "
+                                   "(it is kept as it is)")
+            parsed.append(value)
+        if not parsed:
+            raise InvalidValue(f"{where}: not a journal of embolus (it has no header line)")
+        header = parsed[0]
+        records = [r for batch in parsed[1:] for r in batch["records"]]
+        recovered = None
+        if cut is not None:
+            fh.truncate(good)
+            fh.flush()
+            os.fsync(fh.fileno())
+            recovered = (f"{where}: {cut}; removed it. That batch was never acknowledged; "
+                         f"{sum('time_s' in r for r in records)} detections are kept")
+        fh.seek(0, os.SEEK_END)
+        return header, records, recovered
+
+    @staticmethod
+    def _check(header: dict, where: str, **given) -> None:
+        if header.get("format") != FORMAT:
+            raise InvalidValue(f"{where}: format {header.get('format')!r} is not one this embolus reads ({FORMAT})")
+        known = header.get("scenario")
+        if not isinstance(known, dict):
+            raise InvalidValue(f"{where}: its header has no scenario")
+        for name, value in given["scenario"].items():
+            if name not in known or known[name] != value:
+                was = known.get(name, "(not recorded)")
+                raise InvalidValue(f"{where}: was made with {name} = {was!r}, not {value!r}; give the same options, "
+                                   "or start another journal")
+        for name in ("seed", "members", "clock"):
+            value = given[name]
+            was = header.get(name)
+            if value is not None and str(was) != str(value):
+                raise InvalidValue(f"{where}: was made with {name} = {was}, not {value}; give the same options, "
+                                   "or start another journal")
+
+    def append(self, records: list[dict]) -> None:
+        """Append ``records`` as one line; it is written, flushed and fsync'd before this returns.
+
+        Parameters
+        ----------
+        records : list of dict
+            Detections (``time_s``, ``radius_mm``, optional ``id``) or clock moves (``clock_s``).
+
+        Raises
+        ------
+        InvalidValue
+            A record that is not one of those (nothing is written).
+        """
+        records = list(records)
+        if not all(map(_is_record, records)):
+            raise InvalidValue("records: each must be a detection (time_s, radius_mm, optional id) or a clock move (clock_s)")
+        if not records:
+            return
+        line = (json.dumps({"records": records}, allow_nan=False) + "\n").encode()
+        with self._lock:
+            if self._fh is None:
+                raise InvalidValue(f"journal = {str(self.path)!r}: is closed")
+            self._fh.write(line)
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._records.extend(records)
+
+    def records(self) -> list[dict]:
+        """Every record, in journal order."""
+        with self._lock:
+            return list(self._records)
+
+    def detections(self) -> list[dict]:
+        """Every accepted detection, in journal order (the order in which they were accepted)."""
+        return [r for r in self.records() if "time_s" in r]
+
+    def emboli(self) -> tuple[np.ndarray, np.ndarray]:
+        """The detections as an emboli file gives them: (time, s; radius, mm), by time, ties in journal order."""
+        det = self.detections()
+        t = np.array([d["time_s"] for d in det], dtype=float)
+        r = np.array([d["radius_mm"] for d in det], dtype=float)
+        order = np.argsort(t, kind="stable")
+        return t[order], r[order]
+
+    def write_emboli(self, path) -> Path:
+        """Write the detections as an emboli file (``time_s``, ``radius_mm``, ``id``) that ``--emboli``
+        reads: the ensemble of that file is the monitor's final forecast.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The CSV file to write (atomically).
+
+        Returns
+        -------
+        pathlib.Path
+            ``path``.
+        """
+        from .fileio import check_output_path
+
+        path = check_output_path(path, (".csv",))
+        det = self.detections()
+        order = np.argsort(np.array([d["time_s"] for d in det], dtype=float), kind="stable")
+        with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
+            fh.write(f"# detections of {str(self.path)!r} (embolus {__version__}), by time\n")
+            fh.write("time_s,radius_mm,id\n")
+            for i in order:
+                d = det[i]
+                fh.write(f"{float(d['time_s'])!r},{float(d['radius_mm'])!r},{d.get('id') or ''}\n")
+        return path
+
+    def close(self) -> None:
+        """Close the file and release the lock."""
+        with self._lock:
+            if self._fh is not None:
+                self._fh.close()
+                self._fh = None
+
+    def __enter__(self) -> "Journal":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"<Journal {str(self.path)!r} seed={self.seed} members={self.members} records={len(self._records)}>"

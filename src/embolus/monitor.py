@@ -1,0 +1,591 @@
+"""The live forecast of an operation: :class:`Monitor` takes detections as they come and keeps an
+ensemble's forecast of blocked flow and clearance up to date.
+
+Member k of a monitor is member k of ``embolus ensemble --seed S`` (child k of
+``SeedSequence(S)``): a :class:`~embolus.simulation.Simulation` without emboli of its own,
+fed with every accepted detection. Each member runs to the clock, keeping snapshots (forks)
+every ``snapshot_every_s`` from ``max_late_s`` before the clock on; a detection timed before
+a member's clock sends it back to the last snapshot before the detection, where the
+detections it lacks are added, and it runs on. A run fed so gives the bits of a run that knew
+every embolus from the start, so the order in which detections come changes nothing.
+
+The forecast forks every member at its clock and finishes the fork (no more emboli): the
+result of a member is a function of the detections alone, and equals member k of the
+ensemble given those detections as an emboli file (:meth:`Journal.write_emboli
+<embolus.journal.Journal.write_emboli>`). Members are finished in order, on ``workers``
+threads (the engine releases the GIL), and the forecast is served as soon as
+:data:`MIN_MEMBERS` stand behind it; it improves as the others finish. Detections that arrive
+meanwhile wait for the next round, all together.
+
+Every accepted detection is in the journal (:class:`~embolus.journal.Journal`), fsync'd,
+before :meth:`Monitor.submit` returns; a monitor started on an existing journal replays it
+and resumes.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+
+from ._version import __version__
+from .draws import steps_at_or_after
+from .ensemble import add_band, pad_time, records_to_dataset
+from .inputs import check_detection
+from .journal import CLOCKS, Journal
+from .parallel import default_workers
+from .results import EnsembleResult
+from .scenario import Scenario
+from .simulation import Simulation
+from .study import member_record, study_attrs
+from .validation import InvalidType, InvalidValue, check_choice, check_range, check_real
+
+__all__ = ["MAX_ITEMS", "MIN_MEMBERS", "Monitor"]
+
+#: a forecast is served once this many members (or all, if fewer) stand behind it
+MIN_MEMBERS = 10
+#: the most detections one call of :meth:`Monitor.submit` takes
+MAX_ITEMS = 100_000
+#: how often (s) idle workers bring the members up to the clock
+TICK_S = 0.5
+#: the longest ``max_late_s`` (s) a monitor takes: a day
+MAX_LATE_LIMIT = 86_400.0
+
+
+class _Member:
+    """One member: its run at its clock, its snapshots and the detections it holds."""
+
+    def __init__(self, scenario: Scenario, seed: int, k: int):
+        self.sim = Simulation(scenario, seed=seed, member=k, shower=False)
+        self.n = 0  # it holds the first n accepted detections
+        self.snaps = [(0, self.sim.fork(), 0)]  # (grid index j: at j * every s, the run then, detections it holds)
+        self.rollbacks = 0
+
+    def update(self, times: np.ndarray, radii: np.ndarray, n: int, now: float, every: float, keep_from: float) -> None:
+        """Hold the first ``n`` detections and run to ``now``, with snapshots from ``keep_from`` on.
+
+        A snapshot taken at time s holds every detection timed before s that was accepted before
+        it was taken; one timed before the run's clock sends the run back to the last snapshot
+        at or before its time, and the snapshots after it are taken again on the way.
+        """
+        if n > self.n:
+            t_min = float(times[self.n:n].min())
+            first = self.n
+            if t_min < self.sim.now_s:
+                i = max(i for i, (j, _, _) in enumerate(self.snaps) if j * every <= t_min)
+                _, snap, first = self.snaps[i]
+                del self.snaps[i + 1:]
+                self.sim = snap.fork()
+                self.rollbacks += 1
+            self.sim.add_emboli(times[first:n], radii[first:n])
+            self.n = n
+        sim = self.sim
+        j_keep = math.floor(keep_from / every)
+        for j in range(max(self.snaps[-1][0] + 1, j_keep), math.floor(now / every) + 1):
+            sim.advance(j * every)
+            self.snaps.append((j, sim.fork(), self.n))
+        sim.advance(now)
+        last = max(i for i, (j, _, _) in enumerate(self.snaps) if j * every <= max(keep_from, 0.0))
+        del self.snaps[:last]
+
+    def forecast(self, scenario: Scenario) -> dict:
+        """The member's record (as an ensemble keeps it) assuming no more emboli."""
+        return member_record(self.sim.fork().finish().result(), scenario)
+
+
+def _json_float(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _band(values: np.ndarray) -> dict:
+    """Mean and 2.5-97.5% range of per-member values (NaN: a member without one, left out)."""
+    x = values[~np.isnan(values)]
+    if x.shape[0] == 0:
+        return {"mean": None, "lo": None, "hi": None}
+    return {"mean": _json_float(np.mean(x)), "lo": _json_float(np.quantile(x, 0.025)), "hi": _json_float(np.quantile(x, 0.975))}
+
+
+class Monitor:
+    """A live ensemble forecast, fed with detections as they come.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Every option of the run (tree, pressure, gas...); without an emboli file: the emboli
+        are the detections.
+    journal : str or os.PathLike
+        The journal file: created, or replayed and resumed (its options must match).
+    members : int
+        Members of the ensemble (default 100).
+    seed : int or None
+        The ensemble's seed; None: the journal's, or fresh entropy for a new journal.
+    clock : {"wall", "data"}
+        ``"wall"``: the clock runs in real time from the journal's creation (s); ``"data"``:
+        it moves only to each detection's time and with :meth:`set_clock`.
+    max_late_s : float
+        How far (s) behind the clock a detection may be timed; older ones are refused.
+    snapshot_every_s : float or None
+        Interval (s) of the members' snapshots (default: half of ``max_late_s``, at least the
+        time step; 60 s when ``max_late_s`` is 0).
+    workers : int or None
+        Threads that run the members (default: the CPUs this process may use).
+
+    Raises
+    ------
+    InvalidValue, InvalidType
+        A bad option, or a journal made with other options.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> from embolus import Scenario
+    >>> path = os.path.join(tempfile.mkdtemp(), "case.jsonl")
+    >>> with Monitor(Scenario(levels=8), journal=path, members=4, seed=1, clock="data") as m:
+    ...     m.submit([{"time_s": 10.0, "diameter_um": 60, "id": "a"}, {"time_s": 12.0, "radius_mm": 0.05}])
+    ...     f = m.wait_forecast(timeout_s=60)
+    ...     f["emboli"], f["members_done"], f["now_s"]
+    {'accepted': 2, 'duplicates': 0, 'emboli': 2}
+    (2, 4, 12.0)
+    """
+
+    def __init__(self, scenario: Scenario, *, journal, members: int = 100, seed: int | None = None, clock: str = "wall",
+                 max_late_s: float = 120.0, snapshot_every_s: float | None = None, workers: int | None = None):
+        if not isinstance(scenario, Scenario):
+            raise InvalidType(f"scenario = {scenario!r}: must be an embolus.Scenario")
+        if scenario.emboli is not None:
+            raise InvalidValue(f"emboli = {scenario.emboli!r}: a monitor's emboli are its detections; give no emboli file "
+                               "(replay a file through the monitor instead)")
+        check_choice("clock", clock, CLOCKS)
+        self.max_late_s = check_real("max_late_s", max_late_s, 0.0, MAX_LATE_LIMIT)
+        if snapshot_every_s is None:
+            snapshot_every_s = max(self.max_late_s / 2.0, scenario.dt) if self.max_late_s > 0 else 60.0
+        self.snapshot_every_s = check_real("snapshot_every_s", snapshot_every_s, 0.0, MAX_LATE_LIMIT, strict_low=True)
+        members = check_range("members", members)
+        self.workers = min(default_workers() if workers is None else check_range("workers", workers), members)
+        scenario.check_resources(members, "the monitor")
+        self.scenario = scenario
+        self.journal = Journal.open(journal, scenario, seed=seed, members=members, clock=clock)
+        self.seed = self.journal.seed
+        self.members = members
+        self.clock = clock
+        #: the journal's recovery message (its last line cut short by a crash), else None
+        self.recovered = self.journal.recovered
+        self._times: list[float] = []
+        self._radii: list[float] = []
+        self._ids: dict[str, int] = {}
+        self._data_clock = 0.0
+        for r in self.journal.records():
+            self._accept_record(r)
+        if clock == "wall":
+            self._wall0 = time.time() - self.journal.start_epoch_s
+            self._mono0 = time.monotonic()
+        self._wall_last = 0.0
+        self._accept = threading.Lock()  # one submit at a time: checks, journal, then the members see it
+        self._cond = threading.Condition()
+        self._n = len(self._times)  # detections the members may see
+        self._arrays = (np.array(self._times), np.array(self._radii))
+        self._version = 0
+        self._members = [None] * members
+        self._busy: set[int] = set()
+        self._at = [-1.0] * members  # each member's clock (-1: not made)
+        self._gen = self._n  # the detections the forecast in the making covers
+        self._recs: dict[int, dict[int, dict]] = {self._gen: {}}
+        self._served = None if self._n else 0  # the detections the served forecast covers
+        self._failure: BaseException | None = None
+        self._closing = False
+        self._cache = None
+        self._threads = [threading.Thread(target=self._work, name=f"embolus-monitor-{w}", daemon=True)
+                         for w in range(self.workers)]
+        for t in self._threads:
+            t.start()
+
+    # the clock
+    def now_s(self) -> float:
+        """The monitor's clock, s: wall time since the journal was made, or the data clock.
+
+        Examples
+        --------
+        >>> import tempfile, os
+        >>> m = Monitor(Scenario(levels=5), journal=os.path.join(tempfile.mkdtemp(), "a.jsonl"), members=1, clock="data")
+        >>> m.now_s(), m.submit({"time_s": 42.0, "radius_mm": 0.01})["emboli"], m.now_s()
+        (0.0, 1, 42.0)
+        >>> m.close()
+        """
+        if self.clock == "data":
+            return self._data_clock
+        now = max(self._wall0 + (time.monotonic() - self._mono0), 0.0)
+        self._wall_last = max(self._wall_last, now)
+        return self._wall_last
+
+    def set_clock(self, time_s) -> None:
+        """Move the data clock to ``time_s`` (s); the move is journaled.
+
+        Parameters
+        ----------
+        time_s : float
+            The new time, s: not before the clock.
+
+        Raises
+        ------
+        InvalidValue
+            Under the wall clock, or when ``time_s`` lies before the clock.
+
+        Examples
+        --------
+        >>> import tempfile
+        >>> m = Monitor(Scenario(levels=4), journal=tempfile.mkdtemp() + "/b.jsonl", members=1, clock="data")
+        >>> m.set_clock(5.0)
+        >>> m.set_clock(4.0)
+        Traceback (most recent call last):
+        ...
+        embolus.validation.InvalidValue: time_s = 4.0: before the clock (5 s); the clock never goes back
+        >>> m.close()
+        """
+        t = check_range("time_s", time_s)
+        if self.clock != "data":
+            raise InvalidValue("clock: the monitor runs on the wall clock; only a monitor on the data clock (clock = 'data') "
+                               "takes a time")
+        with self._accept:
+            if t < self._data_clock:
+                raise InvalidValue(f"time_s = {time_s!r}: before the clock ({self._data_clock:g} s); the clock never goes back")
+            if t == self._data_clock:
+                return
+            self.journal.append([{"clock_s": t}])
+            self._data_clock = t
+        self._wake()
+
+    # detections
+    def _accept_record(self, r: dict) -> None:
+        if "clock_s" in r:
+            self._data_clock = max(self._data_clock, float(r["clock_s"]))
+            return
+        if r.get("id") is not None:
+            self._ids[r["id"]] = len(self._times)
+        self._times.append(float(r["time_s"]))
+        self._radii.append(float(r["radius_mm"]))
+        self._data_clock = max(self._data_clock, float(r["time_s"]))
+
+    def submit(self, items) -> dict:
+        """Take one detection or a list of them, all or nothing.
+
+        Each is a mapping with ``time_s`` (s on the monitor's clock; when absent, the clock's
+        time now), one of ``diameter_um`` or ``radius_mm``, and an optional ``id``: a repeated
+        id is acknowledged and not counted again. A detection timed more than ``max_late_s``
+        behind the clock is refused. The accepted ones are in the journal, fsync'd, before this
+        returns.
+
+        Parameters
+        ----------
+        items : dict or list of dict
+            The detections.
+
+        Returns
+        -------
+        dict
+            ``accepted`` (new detections), ``duplicates`` (repeated ids) and ``emboli`` (all
+            accepted so far).
+
+        Raises
+        ------
+        InvalidValue, InvalidType
+            Naming the item (``emboli[i]``) and the field; nothing of the call is kept.
+
+        Examples
+        --------
+        >>> import tempfile, os
+        >>> from embolus import Scenario
+        >>> m = Monitor(Scenario(levels=6), journal=os.path.join(tempfile.mkdtemp(), "j.jsonl"), members=2,
+        ...             seed=1, clock="data", max_late_s=60)
+        >>> m.submit({"time_s": 100.0, "diameter_um": 50, "id": "d1"})
+        {'accepted': 1, 'duplicates': 0, 'emboli': 1}
+        >>> m.submit([{"time_s": 100.0, "diameter_um": 50, "id": "d1"}, {"diameter_um": 20}])
+        {'accepted': 1, 'duplicates': 1, 'emboli': 2}
+        >>> m.submit({"time_s": 10.0, "diameter_um": 50})
+        Traceback (most recent call last):
+        ...
+        embolus.validation.InvalidValue: emboli[0].time_s = 10.0: 90 s behind the monitor's clock (100 s); at most max_late_s = 60 s late is taken
+        >>> m.close()
+        """
+        if isinstance(items, dict):
+            items = [items]
+        if not isinstance(items, (list, tuple)):
+            raise InvalidType(f"emboli = {items!r:.80}: must be a detection (an object) or a list of them")
+        if len(items) > MAX_ITEMS:
+            raise InvalidValue(f"emboli: {len(items)} detections in one call; at most {MAX_ITEMS} are taken at once")
+        checked = [check_detection(f"emboli[{i}]", item) for i, item in enumerate(items)]
+        self._raise_failure()
+        with self._accept:
+            now = self.now_s()
+            ids = {}  # this call's new ids
+            new = []
+            duplicates = 0
+            for i, d in enumerate(checked):
+                where = f"emboli[{i}]"
+                if d.id is not None and (d.id in ids or d.id in self._ids):
+                    t, r = (self._times[self._ids[d.id]], self._radii[self._ids[d.id]]) if d.id in self._ids \
+                        else (new[ids[d.id]]["time_s"], new[ids[d.id]]["radius_mm"])
+                    if r != d.radius_mm or (d.time_s is not None and d.time_s != t):
+                        raise InvalidValue(f"{where}.id = {d.id!r}: already recorded with time_s = {t!r} and radius_mm = "
+                                           f"{r!r}; a repeated id must repeat its detection")
+                    duplicates += 1
+                    continue
+                t = now if d.time_s is None else d.time_s
+                if t < now - self.max_late_s:
+                    raise InvalidValue(f"{where}.time_s = {t!r}: {now - t:g} s behind the monitor's clock ({now:g} s); "
+                                       f"at most max_late_s = {self.max_late_s:g} s late is taken")
+                record = {"time_s": t, "radius_mm": d.radius_mm, d.size_column: d.size}
+                if d.id is not None:
+                    record["id"] = d.id
+                    ids[d.id] = len(new)
+                if d.time_s is None:
+                    record["stamped"] = True
+                new.append(record)
+            self.journal.append(new)
+            for r in new:
+                self._accept_record(r)
+            total = len(self._times)
+            if new:
+                with self._cond:
+                    self._n = total
+                    self._arrays = (np.array(self._times), np.array(self._radii))
+        if new:
+            self._wake()
+        return {"accepted": len(new), "duplicates": duplicates, "emboli": total}
+
+    def detections(self) -> list[dict]:
+        """Every accepted detection (``time_s``, ``radius_mm``, ``id``...), in the order accepted."""
+        return self.journal.detections()
+
+    # the members
+    def _wake(self) -> None:
+        with self._cond:
+            self._version += 1
+            self._cond.notify_all()
+
+    def _raise_failure(self) -> None:
+        if self._failure is not None:
+            raise RuntimeError(f"the monitor's members stopped: {type(self._failure).__name__}: {self._failure}") \
+                from self._failure
+
+    def _next_job(self):
+        """(member, detections, clock, forecast?) to do next, or None; marks the member busy."""
+        with self._accept:
+            now = self.now_s()
+            with self._cond:
+                n, arrays = self._n, self._arrays
+        with self._cond:
+            self._start_generation(n)
+            g = self._gen
+            recs = self._recs[g]
+            for k in range(self.members):  # in order, so the first members done give a band soon
+                if k not in self._busy and k not in recs:
+                    self._busy.add(k)
+                    return k, g, arrays, now, True
+            for k in range(self.members):  # all done: bring the members up to the clock
+                if k not in self._busy and self._at[k] < now - TICK_S:
+                    self._busy.add(k)
+                    return k, g, arrays, now, False
+        return None
+
+    def _start_generation(self, n: int) -> None:
+        """Begin the forecast of ``n`` detections once the one in the making can be served."""
+        if n == self._gen:
+            return
+        done = len(self._recs[self._gen])
+        if self._gen > 0 and done < min(MIN_MEMBERS, self.members):
+            return
+        self._gen = n
+        self._recs = {g: r for g, r in self._recs.items() if g == self._served}
+        self._recs.setdefault(n, {})
+
+    def _work(self) -> None:
+        while True:
+            with self._cond:
+                if self._closing or self._failure is not None:
+                    return
+                seen = self._version
+            job = self._next_job()
+            if job is None:
+                with self._cond:
+                    if self._version == seen and not self._closing:
+                        self._cond.wait(TICK_S)
+                continue
+            k, g, (times, radii), now, forecast = job
+            record = None
+            try:
+                if self._members[k] is None:
+                    self._members[k] = _Member(self.scenario, self.seed, k)
+                m = self._members[k]
+                pending = times[g:]
+                keep_from = min(now, float(pending.min()) if pending.shape[0] else now) - self.max_late_s
+                m.update(times, radii, g, now, self.snapshot_every_s, keep_from)
+                if forecast and g > 0:
+                    record = m.forecast(self.scenario)
+            except BaseException as exc:  # the monitor cannot go on; it says so on every call
+                with self._cond:
+                    self._failure = exc
+                    self._busy.discard(k)
+                    self._cond.notify_all()
+                return
+            with self._cond:
+                self._busy.discard(k)
+                self._at[k] = now
+                if forecast and g in self._recs:
+                    self._recs[g][k] = record
+                    if len(self._recs[g]) >= min(MIN_MEMBERS, self.members) and (self._served is None or g > self._served):
+                        self._served = g
+                        self._recs = {h: r for h, r in self._recs.items() if h in (g, self._gen)}
+                self._version += 1
+                self._cond.notify_all()
+
+    # the forecast
+    def _served_records(self):
+        with self._cond:
+            g = self._served
+            if g is None or g == 0:
+                return 0, []
+            recs = self._recs[g]
+            return g, [recs[k] for k in sorted(recs)]
+
+    def _dataset(self, g: int, records: list):
+        key = (g, len(records))
+        if self._cache is None or self._cache[0] != key:
+            ds = add_band(records_to_dataset(records, self.scenario))
+            self._cache = (key, ds)
+        return self._cache[1]
+
+    def ensemble(self) -> EnsembleResult | None:
+        """The served forecast as an :class:`~embolus.results.EnsembleResult` (the members done so
+        far, each finished assuming no more emboli); None before the first detection.
+
+        Once every member is done it equals ``run_ensemble`` of the journal's detections
+        (:meth:`Journal.write_emboli <embolus.journal.Journal.write_emboli>`), member by member.
+        """
+        self._raise_failure()
+        g, records = self._served_records()
+        if not records:
+            return None
+        ds = self._dataset(g, records).copy()
+        ds.attrs = study_attrs("monitor", self.scenario, self.seed, self.members, emboli=g, members_done=len(records))
+        return EnsembleResult(ds, self.scenario)
+
+    def forecast(self, *, max_points: int | None = None) -> dict:
+        """The latest forecast, as ``GET /api/forecast`` serves it (JSON-ready).
+
+        Parameters
+        ----------
+        max_points : int or None
+            At most this many points of the forecast curve (every k-th step, the first and the
+            last kept); None: every step.
+
+        Returns
+        -------
+        dict
+            ``now_s``, ``emboli`` (detections it covers), ``accepted`` (detections accepted),
+            ``members``, ``members_done``, ``seed``, ``version``, ``clock``;
+            ``blocked_fraction`` now (``mean``, and the members' 2.5-97.5% range ``lo``, ``hi``);
+            ``forecast`` (``time_s``, ``mean``, ``lo``, ``hi``) from now until the tree is clear;
+            ``over_threshold`` (per threshold in s: the projected final share, mean, lo, hi);
+            ``clear_time_s`` (mean, lo, hi: when the tree is clear, on the detections' clock).
+
+        Examples
+        --------
+        >>> import tempfile, os
+        >>> from embolus import Scenario
+        >>> with Monitor(Scenario(levels=6), journal=os.path.join(tempfile.mkdtemp(), "j.jsonl"), members=2,
+        ...              seed=1, clock="data") as m:
+        ...     f = m.forecast()
+        ...     f["emboli"], f["blocked_fraction"], f["clear_time_s"]["mean"]
+        (0, {'mean': 0.0, 'lo': 0.0, 'hi': 0.0}, None)
+        """
+        if max_points is not None:
+            max_points = check_range("max_points", max_points, "axis_points")
+        self._raise_failure()
+        now = self.now_s()
+        g, records = self._served_records()
+        dt = self.scenario.dt
+        i = max(int(steps_at_or_after(np.array([now]), dt)[0]) - 1, 0)  # the last step before now
+        out = {"now_s": now, "emboli": g, "accepted": len(self._times), "members": self.members,
+               "members_done": len(records) if records else (self.members if g == 0 else 0), "seed": self.seed,
+               "version": __version__, "clock": self.clock, "max_late_s": self.max_late_s}
+        thresholds = [f"{t * 60:g}" for t in self.scenario.thresholds]
+        if not records:
+            zero = {"mean": 0.0, "lo": 0.0, "hi": 0.0}
+            out.update(blocked_fraction=zero, forecast={"time_s": [i * dt], "mean": [0.0], "lo": [0.0], "hi": [0.0]},
+                       over_threshold={t: dict(zero) for t in thresholds},
+                       clear_time_s={"mean": None, "lo": None, "hi": None})
+            return out
+        ds = pad_time(self._dataset(g, records), i + 1, dt)
+        idx = np.arange(i, ds.sizes["time"])
+        if max_points is not None and idx.shape[0] > max_points:
+            idx = np.unique(np.concatenate((idx[:: math.ceil(idx.shape[0] / max_points)], idx[-1:])))
+        mean = ds["mean_blocked_fraction"].values
+        lo = ds["blocked_fraction_p2_5"].values
+        hi = ds["blocked_fraction_p97_5"].values
+        out["blocked_fraction"] = {"mean": float(mean[i]), "lo": float(lo[i]), "hi": float(hi[i])}
+        out["forecast"] = {"time_s": (idx * dt).tolist(), "mean": mean[idx].tolist(), "lo": lo[idx].tolist(),
+                           "hi": hi[idx].tolist()}
+        share = ds["over_threshold"].values
+        out["over_threshold"] = {t: _band(share[:, j]) for j, t in enumerate(thresholds)}
+        out["clear_time_s"] = _band(ds["t_clear_s"].values.astype(float))
+        return out
+
+    def wait_forecast(self, *, members_done: int | None = None, timeout_s: float | None = None) -> dict:
+        """Wait for a forecast that covers every detection accepted so far, with at least
+        ``members_done`` members (default: all) behind it, and return it.
+
+        Parameters
+        ----------
+        members_done : int or None
+            Members it must have (capped at ``members``).
+        timeout_s : float or None
+            Give up after this long (s); None: wait as long as it takes.
+
+        Returns
+        -------
+        dict
+            :meth:`forecast`.
+
+        Raises
+        ------
+        TimeoutError
+            No such forecast within ``timeout_s``.
+        """
+        want = self.members if members_done is None else min(check_range("members_done", members_done, "members"), self.members)
+        deadline = None if timeout_s is None else time.monotonic() + check_real("timeout_s", timeout_s, 0.0)
+        with self._cond:
+            while True:
+                if self._failure is not None:
+                    break
+                n = self._n
+                g = self._served
+                if g == n and (n == 0 or len(self._recs.get(g, ())) >= want):
+                    break
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    raise TimeoutError(f"no forecast of all {n} detections with {want} members within {timeout_s:g} s")
+                self._cond.wait(left if left is not None else 1.0)
+        return self.forecast()
+
+    def close(self) -> None:
+        """Stop the members and close the journal (everything accepted is in it already)."""
+        with self._cond:
+            self._closing = True
+            self._cond.notify_all()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join()
+        self.journal.close()
+
+    def __enter__(self) -> "Monitor":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return (f"<Monitor clock={self.clock} now={self.now_s():g} s emboli={len(self._times)} members={self.members} "
+                f"seed={self.seed}>")
