@@ -53,7 +53,7 @@ class FakeMonitor:
         with self.lock:
             return list(self.items)
 
-    def forecast(self):
+    def forecast(self, max_points=None):
         n = len(self.items)
         share = min(1.0, 0.01 * n)
         return {"now_s": self.time, "emboli": n, "members": 4, "seed": 1, "version": "test",

@@ -4,6 +4,7 @@ The server runs for real (uvicorn on a free loopback port) and is spoken to over
 serve a stand-in monitor (tests/fake_monitor.py), so that what is tested is the HTTP layer alone.
 """
 
+import contextlib
 import hmac
 import http.client
 import json
@@ -315,7 +316,7 @@ def test_events_push_the_forecast_and_the_detections_as_they_change(served):
         first = read_events(f, lambda k, d: k == "notices")
         assert {k for k, _ in first} == {"forecast", "detections", "notices"}
         assert call(s, "POST", "/api/emboli", {"time_s": 90.0, "diameter_um": 120})[0] == 200
-        wanted = {("detections", json.dumps({"points": [[90.0, 120.0]]})), ("forecast", json.dumps(m.forecast()))}
+        wanted = {("detections", json.dumps({"points": [[90.0, 120.0]]})), ("forecast", json.dumps(m.forecast(max_points=600)))}
         got = set()
         read_events(f, lambda k, d: got.add((k, json.dumps(d))) or wanted <= got)
 
@@ -330,13 +331,27 @@ def wait_for(condition, timeout=10):
         time.sleep(0.02)
 
 
+@contextlib.contextmanager
+def running(feed):
+    """The feed started, then stopped and its thread ended."""
+    feed.start()
+    try:
+        yield feed
+    finally:
+        feed.stop()
+        feed.join(5)
+        assert not feed.is_alive()
+
+
+def texts(notes):
+    return [t for _, _, t in notes.latest()]
+
+
 def test_follow_reads_complete_lines_only_and_reports_bad_ones(tmp_path):
     path = tmp_path / "doppler.csv"
     m, notes = FakeMonitor(), Notices(stream=None)
-    feed = Follower(str(path), m, notes, poll_s=0.02)
-    feed.start()
-    try:
-        wait_for(lambda: any("waiting" in t for _, _, t in notes.latest()))
+    with running(Follower(str(path), m, notes, poll_s=0.02)):
+        wait_for(lambda: any("waiting" in t for t in texts(notes)))
         with open(path, "w") as fh:
             fh.write("# exported by the Doppler\ntime_s,diameter_um\n10.0,50\n11.0,6")  # the last line is still being written
             fh.flush()
@@ -347,72 +362,44 @@ def test_follow_reads_complete_lines_only_and_reports_bad_ones(tmp_path):
             fh.flush()
             wait_for(lambda: len(m.items) == 3)
         assert [(it["time_s"], it["diameter_um"]) for it in m.items] == [(10.0, 50.0), (11.0, 60.0), (14.0, 70.0)]
-        wait_for(lambda: len([t for _, _, t in notes.latest() if "skipped" in t]) == 2)
-        bad = [t for _, _, t in notes.latest() if "skipped" in t]
+        wait_for(lambda: len([t for t in texts(notes) if "skipped" in t]) == 2)
+        bad = [t for t in texts(notes) if "skipped" in t]
         assert "line 5" in bad[0] and "'abc' is not a number" in bad[0] and "line 6" in bad[1]
-    finally:
-        feed.stop()
-        feed.join(5)
-    assert not feed.is_alive()
-    again = Follower(str(path), m, notes, poll_s=0.02)  # a restarted monitor follows the same file: nothing counted twice
-    again.start()
-    try:
-        time.sleep(0.3)
-        assert len(m.items) == 3 and m.calls > 3
-    finally:
-        again.stop()
-        again.join(5)
+    calls = m.calls
+    with running(Follower(str(path), m, notes, poll_s=0.02)):  # a restarted monitor follows the same file
+        wait_for(lambda: m.calls > calls)
+        time.sleep(0.2)
+    assert len(m.items) == 3  # nothing counted twice
 
 
 def test_follow_starts_again_when_the_file_is_replaced(tmp_path):
     path = tmp_path / "doppler.csv"
     path.write_text("time_s,radius_mm\n1.0,0.01\n2.0,0.02\n")
     m, notes = FakeMonitor(), Notices(stream=None)
-    feed = Follower(str(path), m, notes, poll_s=0.02)
-    feed.start()
-    try:
+    with running(Follower(str(path), m, notes, poll_s=0.02)):
         wait_for(lambda: len(m.items) == 2)
         path.write_text("time_s,radius_mm\n3.0,0.03\n")
         wait_for(lambda: len(m.items) == 3)
-        assert any("from the start" in t for _, _, t in notes.latest())
-    finally:
-        feed.stop()
-        feed.join(5)
+        assert any("from the start" in t for t in texts(notes))
 
 
 def test_follow_names_a_header_without_sizes(tmp_path):
     path = tmp_path / "doppler.csv"
     path.write_text("time_s,size\n1.0,5\n")
     m, notes = FakeMonitor(), Notices(stream=None)
-    feed = Follower(str(path), m, notes, poll_s=0.02)
-    feed.start()
-    try:
-        wait_for(lambda: any("header" in t for _, _, t in notes.latest()))
-        assert m.items == [] and "diameter_um or radius_mm" in notes.latest()[-1][2]
-    finally:
-        feed.stop()
-        feed.join(5)
+    with running(Follower(str(path), m, notes, poll_s=0.02)):
+        wait_for(lambda: any("header" in t for t in texts(notes)))
+        assert m.items == [] and "diameter_um or radius_mm" in texts(notes)[-1]
 
 
 def test_replay_gives_every_detection_on_time_and_resumes_without_counting_twice():
     path = os.path.join(EXAMPLES, "emboli.csv")
     m, notes = FakeMonitor(), Notices(stream=None)
-    feed = Replayer(path, m, notes, speed=20000.0, tick_s=0.01)
-    total = len(feed.detections)
-    feed.start()
-    try:
+    with running(Replayer(path, m, notes, speed=20000.0, tick_s=0.01)) as feed:
+        total = len(feed.detections)
         wait_for(lambda: len(m.items) == total, timeout=30)
-        last = feed.detections[-1]["time_s"]
-        wait_for(lambda: m.now_s() > last)
-    finally:
-        feed.stop()
-        feed.join(5)
+        wait_for(lambda: m.now_s() > feed.detections[-1]["time_s"])
     assert [it["id"] for it in m.items] == [f"replay-{k}" for k in range(1, total + 1)]
-    again = Replayer(path, m, notes, speed=20000.0, tick_s=0.01)
-    again.start()
-    try:
-        wait_for(lambda: any("all" in t for _, _, t in notes.latest()[-1:]))
-    finally:
-        again.stop()
-        again.join(5)
+    with running(Replayer(path, m, notes, speed=20000.0, tick_s=0.01)):
+        wait_for(lambda: "all" in texts(notes)[-1])
     assert len(m.items) == total

@@ -428,7 +428,7 @@ def cmd_monitor(args) -> int:
         state = monitor.forecast()
         print(f"embolus {__version__}: monitor of {state['members']} members, seed {state['seed']}, {clock} clock; "
               f"journal {args.journal} ({state['emboli']} detections)")
-        print(describe(scenario))
+        print(describe(scenario, emboli="the detections"))
         print(f"dashboard: {server.url}   (Ctrl-C stops; the same command resumes)", flush=True)
         server.run()
     finally:
@@ -462,7 +462,8 @@ def compiling_notice(quiet: bool) -> None:
               file=sys.stderr, flush=True)
 
 
-def describe(scenario: Scenario) -> str:
+def describe(scenario: Scenario, emboli: str | None = None) -> str:
+    """The scenario in two lines; ``emboli`` replaces what it says of the number, sizes and times of the emboli."""
     from .plots import describe_pressure, describe_sizes
 
     kind = "deformable bubbles" if scenario.deformable else "rigid spheres"
@@ -478,8 +479,8 @@ def describe(scenario: Scenario) -> str:
         what = f"{scenario.levels}-level tree ({2 ** (scenario.levels - 1)} end arterioles), root radius {scenario.root_radius:g} mm, "
     return what + (
         f"{describe_pressure(scenario)}, P_cap = {scenario.capillary_pressure:g} mmHg\n"
-        f"{scenario.n_emboli} {kind}, {describe_sizes(scenario)}{arrivals}; "
-        f"A_g = {scenario.buoyancy:g}{angles}, m = {scenario.m:g} min/mm^2{dissolution}, K = {scenario.stiction:g} Pa"
+        + (f"{kind}: {emboli}; " if emboli else f"{scenario.n_emboli} {kind}, {describe_sizes(scenario)}{arrivals}; ")
+        + f"A_g = {scenario.buoyancy:g}{angles}, m = {scenario.m:g} min/mm^2{dissolution}, K = {scenario.stiction:g} Pa"
     )
 
 

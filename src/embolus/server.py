@@ -5,7 +5,8 @@ the one validated path. The endpoints:
 
 - ``GET /``: the dashboard (``static/``, with uPlot served from the package: nothing is fetched);
 - ``GET /api/forecast``: the monitor's forecast as JSON;
-- ``GET /api/events``: server-sent events; ``forecast`` whenever the forecast changes,
+- ``GET /api/events``: server-sent events; ``forecast`` whenever the forecast changes (its curve
+  thinned to :data:`EVENT_POINTS` points),
   ``detections`` whenever one is accepted, ``notices`` for messages such as a bad line of a followed file;
 - ``POST /api/emboli``: one detection or a list of them, all or nothing;
 - ``POST /api/clock``: ``{"time_s": t}`` moves the data clock.
@@ -43,6 +44,7 @@ MAX_BODY = 1 << 20
 ASSETS = {
     "dashboard.js": "text/javascript; charset=utf-8",
     "dashboard.css": "text/css; charset=utf-8",
+    "favicon.svg": "image/svg+xml",
     "vendor/uplot/uPlot.iife.min.js": "text/javascript; charset=utf-8",
     "vendor/uplot/uPlot.min.css": "text/css; charset=utf-8",
 }
@@ -50,6 +52,8 @@ ASSETS = {
 SECURITY_HEADERS = {"X-Content-Type-Options": "nosniff", "X-Frame-Options": "DENY", "Referrer-Policy": "no-referrer",
                     "Content-Security-Policy": "default-src 'self'; frame-ancestors 'none'"}
 MIN_TOKEN = 12
+#: the most points of the forecast curve an event carries (GET /api/forecast carries every step)
+EVENT_POINTS = 600
 
 
 class Refused(Exception):
@@ -191,14 +195,6 @@ class Notices:
     @property
     def count(self) -> int:
         return self._count
-
-
-def _detections(monitor) -> list[dict]:
-    """Every accepted detection, in the order accepted."""
-    journal = getattr(monitor, "journal", None)
-    if hasattr(monitor, "detections"):
-        return monitor.detections()
-    return journal.detections() if journal is not None else []
 
 
 def detection_points(records) -> list[list[float]]:
@@ -454,8 +450,8 @@ class Broadcaster:
 
     def update(self) -> bool:
         """Refresh the events from the monitor; True when one changed. Runs in a worker thread."""
-        forecast = self.monitor.forecast()
-        records = _detections(self.monitor)
+        forecast = self.monitor.forecast(max_points=EVENT_POINTS)
+        records = self.monitor.detections()
         found = {"forecast": forecast, "detections": (len(records), records), "notices": self.notices.count}
         changed = False
         for kind, key in found.items():

@@ -144,3 +144,4 @@ function connect() {
 }
 
 connect();
+window.dashboard = { charts, state };  // for the browser test and the curious

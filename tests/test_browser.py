@@ -1,0 +1,89 @@
+"""The dashboard in a real browser (issue 10, item 7): headless Chromium from Debian, driven by Selenium
+through the system chromedriver. A real monitor (data clock, a small tree) serves the page; the test posts
+detections and sees the numbers and the charts change by themselves, without a reload."""
+
+import json
+import os
+import urllib.request
+
+import pytest
+
+from embolus import Scenario
+from embolus.monitor import Monitor
+from embolus.server import EVENT_POINTS, MonitorServer, Notices
+
+CHROMIUM, DRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
+pytestmark = pytest.mark.skipif(not (os.path.exists(CHROMIUM) and os.path.exists(DRIVER)),
+                                reason="needs Debian's chromium and chromium-driver (/usr/bin/chromium, /usr/bin/chromedriver)")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage", "--window-size=1400,1300"]
+
+
+@pytest.fixture
+def browser(tmp_path):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM
+    for flag in [*FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]:
+        options.add_argument(flag)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(DRIVER), options=options)
+    driver.set_page_load_timeout(30)
+    yield driver
+    driver.quit()
+
+
+@pytest.fixture
+def live(tmp_path):
+    monitor = Monitor(Scenario(levels=12), journal=str(tmp_path / "case.jsonl"), members=8, seed=5, clock="data")
+    server = MonitorServer(monitor, port=0, notices=Notices(stream=None), poll_s=0.1).start()
+    yield monitor, server
+    server.stop()
+    monitor.close()
+
+
+def post(server, path, body):
+    request = urllib.request.Request(server.url + path.lstrip("/"), data=json.dumps(body).encode(),
+                                     headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(request, timeout=30) as r:
+        return json.load(r)
+
+
+def text(driver, element_id):
+    return driver.find_element("id", element_id).text
+
+
+def test_the_dashboard_follows_the_detections_by_itself(browser, live):
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    monitor, server = live
+    wait = WebDriverWait(browser, 60, poll_frequency=0.1)
+    browser.get(server.url)
+    wait.until(lambda d: text(d, "link") == "live" and text(d, "count") == "0")
+    assert text(browser, "blocked") == "0.0" and text(browser, "last-bubble") == "none yet"
+    assert browser.execute_script("return dashboard.charts.detections.data[0].length") == 0
+    before = browser.find_element("id", "detections-chart").screenshot_as_png
+    loads = browser.execute_script("return performance.getEntriesByType('navigation').length")
+
+    post(server, "/api/emboli", [{"time_s": 30 + 3 * k, "diameter_um": 300 + 20 * k, "id": f"d{k}"} for k in range(20)])
+    post(server, "/api/clock", {"time_s": 120})
+    final = monitor.wait_forecast(timeout_s=120)
+    shown = f"{100 * final['blocked_fraction']['mean']:.1f}"
+    wait.until(lambda d: text(d, "count") == "20" and text(d, "blocked") == shown and "all 8" in text(d, "members"))
+    assert shown != "0.0" and text(browser, "now") == "0:02:00"
+    assert browser.execute_script("return dashboard.charts.detections.data[0].length") == 20
+    assert browser.execute_script("return dashboard.charts.detections.data[1][19]") == 680
+    assert "680 µm" in text(browser, "last-bubble")
+    assert browser.find_element("id", "detections-chart").screenshot_as_png != before  # the chart was redrawn
+    curve, sent = browser.execute_script("return dashboard.charts.forecast.data"), monitor.forecast(max_points=EVENT_POINTS)
+    assert curve[0] == [t / 60 for t in sent["forecast"]["time_s"]]
+    assert curve[1] == pytest.approx([100 * x for x in sent["forecast"]["mean"]])
+    clear_in = (final["clear_time_s"]["mean"] - final["now_s"]) / 60
+    assert text(browser, "clear-in").endswith("min") and str(int(clear_in // 60)) in text(browser, "clear-in")
+    rows = [r.text for r in browser.find_elements("css selector", "#shares tr")]
+    assert [r.split()[0:2] for r in rows] == [["10", "min"], ["1", "h"], ["2", "h"]]
+    assert browser.execute_script("return performance.getEntriesByType('navigation').length") == loads  # no reload
+    errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+    assert errors == []
