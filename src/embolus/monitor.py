@@ -87,7 +87,7 @@ class _Member:
             sim.advance(j * every)
             self.snaps.append((j, sim.fork(), self.n))
         sim.advance(now)
-        last = max(i for i, (j, _, _) in enumerate(self.snaps) if j * every <= max(keep_from, 0.0))
+        last = max((i for i, (j, _, _) in enumerate(self.snaps) if j * every <= keep_from), default=0)
         del self.snaps[:last]
 
     def forecast(self, scenario: Scenario) -> dict:
@@ -420,7 +420,8 @@ class Monitor:
                     self._members[k] = _Member(self.scenario, self.seed, k)
                 m = self._members[k]
                 pending = times[g:]
-                keep_from = min(now, float(pending.min()) if pending.shape[0] else now) - self.max_late_s
+                # snapshots at or before keep_from go: later detections lie after it
+                keep_from = min(now - self.max_late_s, float(pending.min()) if pending.shape[0] else now)
                 m.update(times, radii, g, now, self.snapshot_every_s, keep_from)
                 if forecast and g > 0:
                     record = m.forecast(self.scenario)
@@ -518,7 +519,9 @@ class Monitor:
                        over_threshold={t: dict(zero) for t in thresholds},
                        clear_time_s={"mean": None, "lo": None, "hi": None})
             return out
-        ds = pad_time(self._dataset(g, records), i + 1, dt)
+        ds = self._dataset(g, records)
+        if ds.sizes["time"] <= i:  # every member has cleared before now
+            ds = pad_time(ds, i + 1, dt)
         idx = np.arange(i, ds.sizes["time"])
         if max_points is not None and idx.shape[0] > max_points:
             idx = np.unique(np.concatenate((idx[:: math.ceil(idx.shape[0] / max_points)], idx[-1:])))

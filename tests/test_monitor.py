@@ -1,0 +1,298 @@
+"""The live monitor: its forecast is the ensemble of its detections, whatever their order and
+however often it is killed; its journal loses nothing; hostile input is refused in one line."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from embolus import Scenario
+from embolus.ensemble import run_ensemble
+from embolus.inputs import load_emboli
+from embolus.journal import Journal
+from embolus.monitor import MIN_MEMBERS, Monitor
+from embolus.results import SCALARS, SERIES
+from embolus.validation import InvalidType, InvalidValue
+
+SMALL = Scenario(levels=10)
+COMPARED = (*SERIES, *SCALARS, "over_threshold", "mean_blocked_fraction", "blocked_fraction_p2_5", "blocked_fraction_p97_5")
+
+
+def example(n=120):
+    """The first ``n`` emboli of the example case, as detections with ids."""
+    t, r = load_emboli(os.path.join(os.path.dirname(__file__), "..", "examples", "emboli.csv"))
+    return [{"time_s": float(t[i]), "radius_mm": float(r[i]), "id": f"e{i}"} for i in range(n)]
+
+
+def shuffled_within(items, late, seed):
+    """``items`` in an order where each arrives at most ``late`` s after the latest time before it."""
+    rng = np.random.default_rng(seed)
+    t = np.array([d["time_s"] for d in items])
+    order = np.argsort(t + rng.uniform(0.0, late, t.shape[0]), kind="stable")
+    return [items[i] for i in order]
+
+
+def assert_same_ensemble(a, b):
+    for name in COMPARED:
+        x, y = a[name].values, b[name].values
+        assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), name
+
+
+def reference(monitor, tmp_path, scenario=SMALL):
+    csv = monitor.journal.write_emboli(tmp_path / "detections.csv")
+    return run_ensemble(scenario.replace(emboli=str(csv)), members=monitor.members, seed=monitor.seed, workers=1).dataset
+
+
+def test_shuffled_detections_give_the_ensemble_of_them_bit_for_bit(tmp_path):
+    items = shuffled_within(example(), 100.0, seed=3)
+    times = [d["time_s"] for d in items]
+    assert any(b < max(times[:i + 1]) for i, b in enumerate(times[1:])), "the order must have late detections"
+    with Monitor(SMALL, journal=tmp_path / "j.jsonl", members=6, seed=11, clock="data", max_late_s=120,
+                 snapshot_every_s=20) as m:
+        for d in items:
+            m.submit(d)
+            time.sleep(0.002)  # let the members run ahead, so that late ones send them back
+        f = m.wait_forecast(timeout_s=300)
+        ens = m.ensemble().dataset
+        assert sum(x.rollbacks for x in m._members) > 0
+        ref = reference(m, tmp_path)
+    assert f["emboli"] == len(items) and f["members_done"] == 6
+    assert_same_ensemble(ens, ref)
+    i = int(np.ceil(f["now_s"] / SMALL.dt)) - 1
+    assert f["forecast"]["mean"] == ref["mean_blocked_fraction"].values[i:].tolist()
+    assert f["blocked_fraction"]["mean"] == ref["mean_blocked_fraction"].values[i]
+    assert f["forecast"]["hi"] == ref["blocked_fraction_p97_5"].values[i:].tolist()
+    for j, key in enumerate(f["over_threshold"]):
+        assert f["over_threshold"][key]["mean"] == float(np.mean(ref["over_threshold"].values[:, j]))
+    assert f["clear_time_s"]["mean"] == float(np.nanmean(ref["t_clear_s"].values))
+
+
+def test_one_batch_in_order_equals_the_same_batch_shuffled(tmp_path):
+    items = example(60)
+    with Monitor(SMALL, journal=tmp_path / "a.jsonl", members=3, seed=2, clock="data") as a:
+        a.submit(items)
+        fa = a.wait_forecast(timeout_s=300)
+    with Monitor(SMALL, journal=tmp_path / "b.jsonl", members=3, seed=2, clock="data") as b:
+        b.submit(shuffled_within(items, 100.0, seed=1))
+        fb = b.wait_forecast(timeout_s=300)
+    assert fa == fb
+
+
+def test_the_forecast_grows_member_by_member_and_only_the_clock_moves_it_on(tmp_path):
+    rigid = SMALL.replace(deformable=False)  # held long
+    with Monitor(rigid, journal=tmp_path / "j.jsonl", members=MIN_MEMBERS + 4, seed=5, clock="data", workers=1) as m:
+        assert m.forecast()["emboli"] == 0
+        m.submit(example(40))
+        first = m.wait_forecast(members_done=MIN_MEMBERS, timeout_s=300)
+        assert MIN_MEMBERS <= first["members_done"]
+        full = m.wait_forecast(timeout_s=300)
+        assert full["members_done"] == MIN_MEMBERS + 4
+        m.set_clock(full["now_s"] + 60.0)
+        later = m.forecast()
+    assert later["now_s"] == full["now_s"] + 60.0
+    assert len(full["forecast"]["mean"]) > 100
+    assert later["forecast"]["mean"] == full["forecast"]["mean"][60:]
+    t0 = later["forecast"]["time_s"][0]  # the last step run before now
+    assert t0 < later["now_s"] <= t0 + SMALL.dt
+
+
+def test_snapshots_are_kept_only_as_far_back_as_max_late(tmp_path):
+    with Monitor(SMALL, journal=tmp_path / "j.jsonl", members=2, seed=1, clock="data", max_late_s=100,
+                 snapshot_every_s=25) as m:
+        m.submit(example(30))
+        m.wait_forecast(timeout_s=300)
+        m.set_clock(3000.0)
+        deadline = time.time() + 60
+        while time.time() < deadline and min(x.sim.now_s for x in m._members) < 3000.0:
+            time.sleep(0.05)
+        for x in m._members:
+            assert x.sim.now_s == 3000.0
+            assert [j * 25 for j, _, _ in x.snaps] == [2900, 2925, 2950, 2975, 3000]
+
+
+def test_submit_is_all_or_nothing_and_names_the_item_and_field(tmp_path):
+    with Monitor(SMALL, journal=tmp_path / "j.jsonl", members=1, seed=1, clock="data", max_late_s=60) as m:
+        bad = [
+            ({"time_s": "soon", "diameter_um": 40}, InvalidType, "emboli[1].time_s = 'soon': must be a number"),
+            ({"time_s": 1.0}, InvalidValue, "emboli[1].diameter_um or radius_mm: missing: give one of them"),
+            ({"time_s": 1.0, "diameter_um": 4, "radius_mm": 0.002}, InvalidValue, "both given: keep one"),
+            ({"time_s": 1.0, "diameter_um": -4}, InvalidValue, "emboli[1].diameter_um = -4: must not be below 0"),
+            ({"time_s": 1.0, "radius_mm": 11.0}, InvalidValue, "emboli[1].radius_mm = 11.0: must lie in [0, 10] mm"),
+            ({"time_s": float("nan"), "radius_mm": 0.1}, InvalidValue, "emboli[1].time_s = nan: must be a finite number"),
+            ({"time_s": 2e6, "radius_mm": 0.1}, InvalidValue, "emboli[1].time_s = 2000000.0: must lie in [0, 1e+06] s"),
+            ({"time_s": 1.0, "radius_mm": 0.1, "id": "../../etc/passwd"}, InvalidValue, "emboli[1].id = '../../etc/passwd'"),
+            ({"time_s": 1.0, "radius_mm": 0.1, "id": "x" * 65}, InvalidValue, "must be 1 to 64 letters"),
+            ({"time_s": 1.0, "radius_mm": 0.1, "id": 7}, InvalidType, "emboli[1].id = 7: must be a string"),
+            ("a string", InvalidType, "emboli[1] = 'a string': must be an object"),
+        ]
+        for item, kind, words in bad:
+            with pytest.raises(kind) as err:
+                m.submit([{"time_s": 0.5, "radius_mm": 0.01}, item])
+            assert words in str(err.value) and "\n" not in str(err.value)
+        with pytest.raises(InvalidType, match="must be a detection"):
+            m.submit("12.0,40")
+        assert m.journal.detections() == [] and m.forecast()["accepted"] == 0
+        assert m.submit({"time_s": 100.0, "diameter_um": 40, "id": "a"}) == {"accepted": 1, "duplicates": 0, "emboli": 1}
+        with pytest.raises(InvalidValue, match=r"emboli\[0\].time_s = 39.0: 61 s behind the monitor's clock \(100 s\); "
+                                               r"at most max_late_s = 60 s late"):
+            m.submit({"time_s": 39.0, "diameter_um": 40})
+        with pytest.raises(InvalidValue, match=r"emboli\[1\].id = 'a': already recorded with time_s = 100.0"):
+            m.submit([{"time_s": 90.0, "diameter_um": 40}, {"time_s": 100.0, "diameter_um": 41, "id": "a"}])
+        assert m.submit([{"time_s": 100.0, "diameter_um": 40, "id": "a"}, {"diameter_um": 40, "id": "a"},
+                         {"diameter_um": 30, "id": "b"}, {"diameter_um": 30, "id": "b"}]) == \
+            {"accepted": 1, "duplicates": 3, "emboli": 2}
+        det = m.detections()
+    assert det[1] == {"time_s": 100.0, "radius_mm": 0.015, "diameter_um": 30.0, "id": "b", "stamped": True}
+    assert [d["radius_mm"] for d in det] == [40 * 0.5e-3, 30 * 0.5e-3]
+
+
+def test_the_wall_clock_and_the_data_clock(tmp_path):
+    with Monitor(SMALL, journal=tmp_path / "w.jsonl", members=1, seed=1) as m:
+        a = m.now_s()
+        with pytest.raises(InvalidValue, match="runs on the wall clock"):
+            m.set_clock(10.0)
+        m.submit({"diameter_um": 20})
+        b = m.now_s()
+        stamped = m.detections()[0]["time_s"]
+        assert 0.0 <= a <= stamped <= b
+        f = m.wait_forecast(timeout_s=300)
+    with Monitor(SMALL, journal=tmp_path / "w.jsonl", members=1) as again:  # the same origin, the same seed
+        assert again.now_s() >= b and again.seed == m.seed
+        assert again.wait_forecast(timeout_s=300)["clear_time_s"] == f["clear_time_s"]
+    with pytest.raises(InvalidValue, match="was made with clock = wall, not data"):
+        Monitor(SMALL, journal=tmp_path / "w.jsonl", members=1, clock="data")
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"scenario": SMALL.replace(pressure=50.0)}, "was made with pressure = 100.0, not 50.0"),
+    ({"seed": 2}, "was made with seed = 1, not 2"),
+    ({"members": 3}, "was made with members = 2, not 3"),
+])
+def test_a_journal_of_other_options_is_refused(tmp_path, change, words):
+    path = tmp_path / "j.jsonl"
+    with Monitor(SMALL, journal=path, members=2, seed=1, clock="data") as m:
+        m.submit(example(3))
+    before = path.read_bytes()
+    args = {"scenario": SMALL, "seed": 1, "members": 2, **change}
+    with pytest.raises(InvalidValue, match=words):
+        Monitor(args.pop("scenario"), journal=path, clock="data", **args)
+    assert path.read_bytes() == before
+
+
+def test_a_cut_last_line_is_recovered_and_said(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Monitor(SMALL, journal=path, members=1, seed=1, clock="data") as m:
+        m.submit(example(4)[:2])
+        m.submit(example(4)[2:])
+    whole = path.read_bytes()
+    path.write_bytes(whole[:-7])  # a crash in the middle of the last batch
+    with Monitor(SMALL, journal=path, members=1, seed=1, clock="data") as m:
+        assert "its last line was cut short" in m.recovered and "2 detections are kept" in m.recovered
+        assert [d["id"] for d in m.detections()] == ["e0", "e1"]
+        assert m.submit(example(4)[1:]) == {"accepted": 2, "duplicates": 1, "emboli": 4}
+        assert m.recovered.count("\n") == 0
+    with Monitor(SMALL, journal=path, members=1, seed=1, clock="data") as m:
+        assert m.recovered is None and len(m.detections()) == 4
+
+
+def test_a_damaged_journal_or_another_file_is_refused_and_left_as_it_is(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Monitor(SMALL, journal=path, members=1, seed=1, clock="data") as m:
+        m.submit(example(2)[:1])
+        m.submit(example(2)[1:])
+    lines = path.read_bytes().split(b"\n")
+    lines[1] = lines[1][:10]
+    path.write_bytes(b"\n".join(lines))
+    before = path.read_bytes()
+    with pytest.raises(InvalidValue, match="line 2 is not a record of the journal; the journal is damaged"):
+        Journal.open(path, SMALL, members=1, clock="data")
+    assert path.read_bytes() == before
+    csv = tmp_path / "emboli.csv"
+    csv.write_text("time_s,diameter_um\n1,40\n2,40")
+    with pytest.raises(InvalidValue, match="not a journal of embolus"):
+        Journal.open(csv, SMALL, members=1)
+    assert csv.read_text() == "time_s,diameter_um\n1,40\n2,40"
+
+
+def test_one_journal_one_monitor(tmp_path):
+    with Monitor(SMALL, journal=tmp_path / "j.jsonl", members=1, seed=1, clock="data"):
+        with pytest.raises(InvalidValue, match="is in use by another monitor"):
+            Monitor(SMALL, journal=tmp_path / "j.jsonl", members=1, seed=1, clock="data")
+
+
+def test_bad_options(tmp_path):
+    j = tmp_path / "j.jsonl"
+    for kwargs, words in [({"clock": "sundial"}, "clock = 'sundial'"), ({"members": 0}, "members = 0"),
+                          ({"max_late_s": -1}, "max_late_s = -1"), ({"snapshot_every_s": 0}, "snapshot_every_s = 0"),
+                          ({"workers": 0}, "workers = 0")]:
+        with pytest.raises((InvalidValue, InvalidType), match=words):
+            Monitor(SMALL, journal=j, **kwargs)
+    with pytest.raises(InvalidValue, match="a monitor's emboli are its detections"):
+        Monitor(Scenario(levels=10, emboli="examples/emboli.csv"), journal=j)
+    with pytest.raises(InvalidType, match="journal = 3"):
+        Monitor(SMALL, journal=3)
+    assert not j.exists()
+
+
+DRIVER = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from embolus import Scenario
+    from embolus.monitor import Monitor
+    items = json.load(open(sys.argv[2]))
+    with Monitor(Scenario(levels=10), journal=sys.argv[1], members=4, seed=9, clock="data", max_late_s=120,
+                 snapshot_every_s=30, workers=2) as m:
+        for d in items:  # all of them again after a restart: the ids say which are in the journal
+            m.submit(d)
+        if len(sys.argv) > 3:
+            f = m.wait_forecast(timeout_s=600)
+            ds = m.ensemble().dataset
+            json.dump(f, open(sys.argv[3], "w"))
+            np.savez(sys.argv[3] + ".npz", **{n: ds[n].values for n in %r})
+        else:  # wait to be killed
+            import time
+            time.sleep(600)
+""" % (COMPARED,))
+
+
+def test_kill_9_at_any_moment_changes_nothing(tmp_path):
+    items = shuffled_within(example(150), 100.0, seed=4)
+    (tmp_path / "items.json").write_text(json.dumps(items))
+    (tmp_path / "driver.py").write_text(DRIVER)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.path.join(os.path.dirname(__file__), "..", "src"),
+                                                         os.environ.get("PYTHONPATH", "")])}
+    journal = tmp_path / "case.jsonl"
+    run = [sys.executable, str(tmp_path / "driver.py"), str(journal), str(tmp_path / "items.json")]
+    for lines in (20, 60, 110):  # kill -9 while detections come in, three times
+        proc = subprocess.Popen(run, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.time() + 120
+        while time.time() < deadline and (not journal.exists() or journal.read_bytes().count(b"\n") < lines):
+            time.sleep(0.005)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
+        assert journal.read_bytes().count(b"\n") <= len(items), "killed while detections came in"
+    done = subprocess.run(run + [str(tmp_path / "out.json")], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    restarted = json.loads((tmp_path / "out.json").read_text())
+    arrays = np.load(tmp_path / "out.json.npz")
+    with Monitor(SMALL, journal=tmp_path / "never.jsonl", members=4, seed=9, clock="data", max_late_s=120,
+                 snapshot_every_s=30) as m:
+        for d in items:
+            m.submit(d)
+        never = m.wait_forecast(timeout_s=600)
+        ds = m.ensemble().dataset
+        ref = reference(m, tmp_path)
+    assert restarted == json.loads(json.dumps(never))
+    for name in COMPARED:
+        assert np.array_equal(arrays[name], ds[name].values, equal_nan=True), name
+    assert_same_ensemble(ds, ref)
+    with Journal.open(journal, SMALL, members=4, clock="data") as j:
+        kept = [d["id"] for d in j.detections()]
+    assert sorted(kept) == sorted(d["id"] for d in items)  # every one, once
