@@ -81,3 +81,27 @@ def test_a_subprocess_sample_never_dies_of_a_signal(tmp_path):
         assert p.returncode in (0, 2) and p.returncode >= 0, (extra, p.returncode, p.stderr)
         assert "Traceback" not in p.stderr
     assert os.listdir(tmp_path) == []
+
+
+MONITOR_OPTIONS = ["--members", "--seed", "--port", "--host", "--token", "--clock", "--max-late", "--speed", "--workers",
+                   "--follow", "--levels", "--dt", "--pressure"]
+
+
+@settings(max_examples=40, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(options=st.lists(st.tuples(st.sampled_from(MONITOR_OPTIONS), values), min_size=1, max_size=3))
+def test_monitor_with_any_option_values(capsys, tmp_path_factory, monkeypatch, options):
+    """The monitor's options are parsed and checked, and its monitor made, but no server is started."""
+    import socket
+
+    from embolus import server
+
+    tmp_path = tmp_path_factory.mktemp("fuzz")
+    monkeypatch.setattr(server.MonitorServer, "run", lambda self: None)
+    monkeypatch.setattr(server, "listen", lambda host, port: socket.socket())
+    replay = os.path.join(os.path.dirname(__file__), "..", "examples", "emboli.csv")
+    argv = ["monitor", "--levels", "4", "--members", "2", "--quiet", "--journal", str(tmp_path / "j.jsonl")]
+    for flag, value in options:
+        argv += [f"{flag}={value}"]
+    if any(flag == "--speed" for flag, _ in options):
+        argv += ["--replay", replay]
+    _check(capsys, tmp_path, argv, ["j.jsonl"])

@@ -9,12 +9,16 @@ import hmac
 import http.client
 import json
 import os
+import signal
 import socket
+import subprocess
+import sys
 import time
 
 import pytest
 
 from embolus import server as server_module
+from embolus.cli import main
 from embolus.server import MAX_BODY, Follower, MonitorServer, Notices, Replayer, check_bind
 from embolus.validation import InvalidValue
 
@@ -403,3 +407,106 @@ def test_replay_gives_every_detection_on_time_and_resumes_without_counting_twice
     with running(Replayer(path, m, notes, speed=20000.0, tick_s=0.01)):
         wait_for(lambda: "all" in texts(notes)[-1])
     assert len(m.items) == total
+
+
+# --- the command -------------------------------------------------------------------------------------
+
+SMALL = ["--levels", "6", "--members", "2", "--seed", "4", "--quiet"]
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--host", "0.0.0.0"], "--token is required"),
+    (["--host", "192.168.0.7", "--token", "short"], "at least 12"),
+    (["--port", "70000"], "--port = 70000"),
+    (["--port", "x"], "--port = 'x': must be a whole number"),
+    (["--speed", "2"], "only with --replay"),
+    (["--replay", "REPLAY", "--follow", "f.csv"], "give one, not both"),
+    (["--replay", "REPLAY", "--clock", "wall"], "give one, not both"),
+    (["--replay", "REPLAY", "--speed", "0"], "--speed"),
+    (["--replay", "REPLAY", "--speed", "nan"], "--speed"),
+    (["--replay", "missing.csv"], "no such file"),
+    (["--max-late", "-1"], "--max-late"),
+    (["--clock", "sundial"], "invalid choice"),
+    (["--members", "0"], "members"),
+    (["--emboli", "REPLAY"], "detections"),
+    (["--follow", "."], "is a folder"),
+    (["--follow", "JOURNAL"], "same file"),
+    (["--journal", "."], "is a folder"),
+    (["--journal", "no/such/folder/j.jsonl"], "does not exist"),
+    (["--bogus"], "unrecognized"),
+])
+def test_bad_monitor_options_exit_2_in_one_line_and_make_no_journal(tmp_path, capsys, monkeypatch, extra, words):
+    monkeypatch.chdir(tmp_path)
+    replay = os.path.abspath(os.path.join(EXAMPLES, "emboli.csv"))
+    extra = [replay if a == "REPLAY" else "j.jsonl" if a == "JOURNAL" else a for a in extra]
+    argv = ["monitor", *SMALL, *([] if "--journal" in extra else ["--journal", "j.jsonl"]), *extra]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("embolus: error: ") and err.count("\n") == 1 and words in err, err
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_port_in_use_is_refused_before_the_journal_is_made(tmp_path, capsys):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert main(["monitor", *SMALL, "--journal", str(tmp_path / "j.jsonl"), "--port", str(port)]) == 2
+    assert "cannot listen there" in capsys.readouterr().err and os.listdir(tmp_path) == []
+
+
+def start_command(tmp_path, port):
+    env = {**os.environ, "PYTHONPATH": os.path.join(os.path.dirname(__file__), "..", "src")}
+    p = subprocess.Popen([sys.executable, "-m", "embolus.cli", "monitor", *SMALL, "--clock", "data", "--journal",
+                          str(tmp_path / "case.jsonl"), "--port", str(port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env=env, cwd=tmp_path)
+    for line in p.stdout:
+        if line.startswith("dashboard: "):
+            return p, line.split()[1]
+    raise AssertionError(p.stderr.read())
+
+
+def http_json(url, body=None):
+    import urllib.request
+
+    data = None if body is None else json.dumps(body).encode()
+    request = urllib.request.Request(url, data=data, headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(request, timeout=60) as r:
+        return json.load(r)
+
+
+def settled(url, n):
+    """The forecast once it covers ``n`` detections with every member."""
+    deadline = time.monotonic() + 120
+    while True:
+        f = http_json(url + "api/forecast")
+        if f["emboli"] == n and f["members_done"] == f["members"]:
+            return f
+        assert time.monotonic() < deadline, f
+        time.sleep(0.1)
+
+
+def test_kill_9_and_the_same_command_loses_nothing_and_changes_no_number(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    p, url = start_command(tmp_path, port)
+    try:
+        items = [{"time_s": 20.0 + 7 * k, "diameter_um": 150.0 + 30 * k, "id": f"d{k}"} for k in range(8)]
+        assert http_json(url + "api/emboli", items[:5])["emboli"] == 5
+        assert http_json(url + "api/emboli", items[5:])["emboli"] == 8  # acknowledged: it is on disk
+        http_json(url + "api/clock", {"time_s": 100.0})
+        before = settled(url, 8)
+    finally:
+        p.kill()  # SIGKILL: no chance to tidy up
+        p.wait(30)
+    assert p.returncode == -signal.SIGKILL
+    p, url = start_command(tmp_path, port)
+    try:
+        after = settled(url, 8)
+        assert after == before
+        assert http_json(url + "api/emboli", items[3])["duplicates"] == 1  # a retry after the crash is not counted again
+    finally:
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=30)
+    assert p.returncode == 143 and err.strip().endswith("the same command resumes") and "Traceback" not in err

@@ -392,7 +392,7 @@ def check_journal(path) -> None:
 
 def cmd_monitor(args) -> int:
     from .fileio import check_apart
-    from .inputs import load_emboli
+    from .inputs import check_path, load_emboli
     from .server import MonitorServer, check_bind, listen
 
     scenario = scenario_from_args(args)
@@ -404,7 +404,7 @@ def cmd_monitor(args) -> int:
     if args.follow is not None and os.path.isdir(args.follow):
         raise UsageError(f"--follow = {args.follow!r}: is a folder, not a file")
     if args.replay is not None:
-        load_emboli(args.replay, "--replay")
+        load_emboli(check_path("--replay", args.replay), "--replay")
     sock = listen(args.host, args.port)  # a port in use is refused before the journal is touched
     try:
         from .monitor import Monitor

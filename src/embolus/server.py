@@ -35,7 +35,7 @@ import threading
 import time
 from importlib import resources
 
-from .inputs import load_emboli
+from .inputs import check_path, load_emboli
 from .validation import InvalidType, InvalidValue
 
 #: the largest request body accepted, bytes
@@ -403,7 +403,7 @@ class Replayer(_Feed):
 
     def __init__(self, path: str, monitor, notices: Notices, speed: float = 1.0, tick_s: float = 0.5):
         super().__init__(monitor, notices, "replay")
-        times, radii = load_emboli(path, "--replay")
+        times, radii = load_emboli(check_path("--replay", path), "--replay")
         self.detections = self.items(times, radii)
         self.name_, self.speed, self.tick_s = os.path.basename(path), float(speed), tick_s
 

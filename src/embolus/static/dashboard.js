@@ -35,7 +35,7 @@ function makeCharts() {
   const width = () => Math.max(300, $("forecast-chart").clientWidth);
   const forecast = new uPlot({
     width: width(), height: 260,
-    scales: { x: { time: false }, y: { range: (u, lo, hi) => [0, Math.max(1, hi * 1.1)] } },
+    scales: { x: { time: false }, y: { range: (u, lo, hi) => [0, Math.max(0.1, hi * 1.15)] } },
     axes: [{ ...AXIS, label: "case time (min)", labelSize: 24 }, { ...AXIS, label: "blocked (%)", labelSize: 24, size: 60 }],
     series: [{ label: "case time (min)" },
              { label: "expected (%)", stroke: "#f0b429", width: 3 },
@@ -84,6 +84,7 @@ function showForecast(f) {
     $("clear-in").textContent = duration(c.mean - f.now_s);
     $("clear-at").textContent = `at ${duration(c.mean)} case time (range ${duration(c.lo)} to ${duration(c.hi)})`;
   }
+  $("clear-in").parentElement.classList.toggle("long", $("clear-in").textContent.length > 6);
   const rows = Object.entries(f.over_threshold || {}).map(([k, v]) => [parseFloat(k), v]).sort((a, b) => a[0] - b[0]);
   $("shares").innerHTML = "";
   for (const [seconds, v] of rows) {
