@@ -427,7 +427,7 @@ def cmd_monitor(args) -> int:
                                speed=1.0 if args.speed is None else args.speed)
         state = monitor.forecast()
         print(f"embolus {__version__}: monitor of {state['members']} members, seed {state['seed']}, {clock} clock; "
-              f"journal {args.journal} ({state['emboli']} detections)")
+              f"journal {args.journal} ({state['accepted']} detections)")
         print(describe(scenario, emboli="the detections"))
         print(f"dashboard: {server.url}   (Ctrl-C stops; the same command resumes)", flush=True)
         server.run()

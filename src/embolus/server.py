@@ -450,8 +450,8 @@ class Broadcaster:
 
     def update(self) -> bool:
         """Refresh the events from the monitor; True when one changed. Runs in a worker thread."""
+        records = self.monitor.detections()  # first, so that no detection is shown before the clock reaches it
         forecast = self.monitor.forecast(max_points=EVENT_POINTS)
-        records = self.monitor.detections()
         found = {"forecast": forecast, "detections": (len(records), records), "notices": self.notices.count}
         changed = False
         for kind, key in found.items():

@@ -82,7 +82,8 @@ function showForecast(f) {
     $("clear-at").textContent = f.emboli ? `clear since ${duration(c.mean)} case time` : "no bubbles yet";
   } else {
     $("clear-in").textContent = duration(c.mean - f.now_s);
-    $("clear-at").textContent = `at ${duration(c.mean)} case time (range ${duration(c.lo)} to ${duration(c.hi)})`;
+    const range = duration(c.lo) === duration(c.hi) ? "" : ` (range ${duration(c.lo)} to ${duration(c.hi)})`;
+    $("clear-at").textContent = `at ${duration(c.mean)} case time${range}`;
   }
   $("clear-in").parentElement.classList.toggle("long", $("clear-in").textContent.length > 6);
   const rows = Object.entries(f.over_threshold || {}).map(([k, v]) => [parseFloat(k), v]).sort((a, b) => a[0] - b[0]);
@@ -95,11 +96,14 @@ function showForecast(f) {
     tr.children[2].textContent = `${percent(v.lo)} to ${percent(v.hi)} %`;
     $("shares").appendChild(tr);
   }
-  $("count").textContent = f.emboli;
+  const accepted = f.accepted ?? f.emboli;
+  $("count").textContent = accepted;
   const done = f.members_done, all = f.members;
-  $("members").textContent = done >= all
-    ? `Based on all ${all} simulations of this case. Ranges hold 95% of them. The forecast assumes no more bubbles.`
-    : `Based on ${done} of ${all} simulations so far (more are running). Ranges hold 95% of them. The forecast assumes no more bubbles.`;
+  const behind = accepted > f.emboli ? ` It covers ${f.emboli} of the ${accepted} bubbles; the newest are being added.` : "";
+  $("members").textContent = (done >= all
+    ? `Based on all ${all} simulations of this case. Ranges hold 95% of them.`
+    : `Based on ${done} of ${all} simulations so far (more are running). Ranges hold 95% of them.`)
+    + behind + " The forecast assumes no more bubbles.";
   const p = f.forecast || {};
   const t = (p.time_s || []).map((s) => s / 60);
   const pc = (a) => (a || []).map((x) => (x === null ? null : 100 * x));
