@@ -92,6 +92,23 @@ def test_a_fork_runs_on_alone_and_leaves_the_original_as_it_was():
     assert_same(forecast, twin)
 
 
+@pytest.mark.parametrize("index", [1, 2])  # rigid; deformed dissolution under a pressure trace: both hold emboli at 60 s
+def test_a_compact_snapshot_restores_the_run_to_the_bit_and_stays_as_it_was(emboli_file, trace, index):
+    scenario = scenarios(emboli_file, trace)[index]
+    start = Simulation(scenario, seed=4, member=3).snapshot()  # any run on the tree at its start: the base
+    sim = Simulation(scenario, seed=4, member=3).advance(60.0)
+    whole, compact = sim.snapshot(), sim.snapshot(start)
+    kept = sum(idx.shape[0] for idx, _ in compact._flow)
+    assert 0 < kept < sim.tree.n_vessels  # the blockages so far: a few entries each
+    expected = embolus.simulate(scenario, seed=4, member=3)
+    for snap in (whole, compact, compact):  # restored twice: the first run changed nothing in it
+        assert snap.now_s == 60.0
+        assert_same(snap.restore().finish().result(), expected)
+    assert_same(sim.finish().result(), expected)
+    with pytest.raises(embolus.validation.InvalidValue, match="another tree"):
+        Simulation(embolus.Scenario(levels=5), seed=1).snapshot(start)
+
+
 def test_clock_and_partial_results():
     scenario = embolus.Scenario(**SMALL)
     sim = Simulation(scenario, seed=2)

@@ -32,13 +32,13 @@ import numpy as np
 
 from ._version import __version__
 from .draws import steps_at_or_after
-from .ensemble import add_band, pad_time, records_to_dataset
+from .ensemble import add_band, records_to_dataset
 from .inputs import check_detection
 from .journal import CLOCKS, Journal
 from .parallel import default_workers
 from .results import EnsembleResult
 from .scenario import Scenario
-from .simulation import Simulation
+from .simulation import Simulation, Snapshot, tree_for
 from .study import member_record, study_attrs
 from .validation import InvalidType, InvalidValue, check_choice, check_range, check_real
 
@@ -57,10 +57,12 @@ MAX_LATE_LIMIT = 86_400.0
 class _Member:
     """One member: its run at its clock, its snapshots and the detections it holds."""
 
-    def __init__(self, scenario: Scenario, seed: int, k: int):
-        self.sim = Simulation(scenario, seed=seed, member=k, shower=False)
+    def __init__(self, scenario: Scenario, tree, seed: int, k: int, base: Snapshot | None):
+        self.sim = Simulation(scenario, seed=seed, member=k, tree=tree, shower=False)
+        #: what the snapshots are kept against: any run on the tree at its start (shared by the members)
+        self.base = self.sim.snapshot() if base is None else base
         self.n = 0  # it holds the first n accepted detections
-        self.snaps = [(0, self.sim.fork(), 0)]  # (grid index j: at j * every s, the run then, detections it holds)
+        self.snaps = [(0, self.sim.snapshot(self.base), 0)]  # (grid index j: at j * every s, the run, detections it holds)
         self.rollbacks = 0
 
     def update(self, times: np.ndarray, radii: np.ndarray, n: int, now: float, every: float, keep_from: float) -> None:
@@ -77,7 +79,7 @@ class _Member:
                 i = max(i for i, (j, _, _) in enumerate(self.snaps) if j * every <= t_min)
                 _, snap, first = self.snaps[i]
                 del self.snaps[i + 1:]
-                self.sim = snap.fork()
+                self.sim = snap.restore()
                 self.rollbacks += 1
             self.sim.add_emboli(times[first:n], radii[first:n])
             self.n = n
@@ -85,7 +87,7 @@ class _Member:
         j_keep = math.floor(keep_from / every)
         for j in range(max(self.snaps[-1][0] + 1, j_keep), math.floor(now / every) + 1):
             sim.advance(j * every)
-            self.snaps.append((j, sim.fork(), self.n))
+            self.snaps.append((j, sim.snapshot(self.base), self.n))
         sim.advance(now)
         last = max((i for i, (j, _, _) in enumerate(self.snaps) if j * every <= keep_from), default=0)
         del self.snaps[:last]
@@ -167,6 +169,7 @@ class Monitor:
         self.workers = min(default_workers() if workers is None else check_range("workers", workers), members)
         scenario.check_resources(members, "the monitor")
         self.scenario = scenario
+        self.tree = tree_for(scenario)  # one for every member
         self.journal = Journal.open(journal, scenario, seed=seed, members=members, clock=clock)
         self.seed = self.journal.seed
         self.members = members
@@ -189,6 +192,7 @@ class Monitor:
         self._arrays = (np.array(self._times), np.array(self._radii))
         self._version = 0
         self._members = [None] * members
+        self._base = None  # the snapshot of a run at its start that every member's snapshots are kept against
         self._busy: set[int] = set()
         self._at = [-1.0] * members  # each member's clock (-1: not made)
         self._gen = self._n  # the detections the forecast in the making covers
@@ -417,7 +421,8 @@ class Monitor:
             record = None
             try:
                 if self._members[k] is None:
-                    self._members[k] = _Member(self.scenario, self.seed, k)
+                    self._members[k] = _Member(self.scenario, self.tree, self.seed, k, self._base)
+                    self._base = self._members[k].base
                 m = self._members[k]
                 pending = times[g:]
                 # snapshots at or before keep_from go: later detections lie after it
@@ -451,11 +456,19 @@ class Monitor:
             recs = self._recs[g]
             return g, [recs[k] for k in sorted(recs)]
 
-    def _dataset(self, g: int, records: list):
+    def _band(self, g: int, records: list) -> dict:
+        """The members' f(t) (padded with 0 after each clears), its mean and 2.5-97.5% range, and the
+        scalars the forecast shows: the numbers of :func:`~embolus.ensemble.add_band`, made with NumPy."""
         key = (g, len(records))
         if self._cache is None or self._cache[0] != key:
-            ds = add_band(records_to_dataset(records, self.scenario))
-            self._cache = (key, ds)
+            n_time = max(r["blocked_fraction"].shape[0] for r in records)
+            f = np.zeros((len(records), n_time))
+            for i, r in enumerate(records):
+                f[i, : r["blocked_fraction"].shape[0]] = r["blocked_fraction"]
+            band = {"mean": np.mean(f, axis=0), "lo": np.quantile(f, 0.025, axis=0), "hi": np.quantile(f, 0.975, axis=0),
+                    "over_threshold": np.stack([r["over_threshold"] for r in records]),
+                    "t_clear_s": np.array([r["t_clear_s"] for r in records], dtype=float)}
+            self._cache = (key, band)
         return self._cache[1]
 
     def ensemble(self) -> EnsembleResult | None:
@@ -469,7 +482,7 @@ class Monitor:
         g, records = self._served_records()
         if not records:
             return None
-        ds = self._dataset(g, records).copy()
+        ds = add_band(records_to_dataset(records, self.scenario))
         ds.attrs = study_attrs("monitor", self.scenario, self.seed, self.members, emboli=g, members_done=len(records))
         return EnsembleResult(ds, self.scenario)
 
@@ -519,21 +532,16 @@ class Monitor:
                        over_threshold={t: dict(zero) for t in thresholds},
                        clear_time_s={"mean": None, "lo": None, "hi": None})
             return out
-        ds = self._dataset(g, records)
-        if ds.sizes["time"] <= i:  # every member has cleared before now
-            ds = pad_time(ds, i + 1, dt)
-        idx = np.arange(i, ds.sizes["time"])
+        band = self._band(g, records)
+        n_time = band["mean"].shape[0]
+        idx = np.arange(i, n_time) if i < n_time else np.array([i])  # after every member has cleared: 0
         if max_points is not None and idx.shape[0] > max_points:
             idx = np.unique(np.concatenate((idx[:: math.ceil(idx.shape[0] / max_points)], idx[-1:])))
-        mean = ds["mean_blocked_fraction"].values
-        lo = ds["blocked_fraction_p2_5"].values
-        hi = ds["blocked_fraction_p97_5"].values
-        out["blocked_fraction"] = {"mean": float(mean[i]), "lo": float(lo[i]), "hi": float(hi[i])}
-        out["forecast"] = {"time_s": (idx * dt).tolist(), "mean": mean[idx].tolist(), "lo": lo[idx].tolist(),
-                           "hi": hi[idx].tolist()}
-        share = ds["over_threshold"].values
-        out["over_threshold"] = {t: _band(share[:, j]) for j, t in enumerate(thresholds)}
-        out["clear_time_s"] = _band(ds["t_clear_s"].values.astype(float))
+        curve = {name: np.where(idx < n_time, band[name][np.minimum(idx, n_time - 1)], 0.0) for name in ("mean", "lo", "hi")}
+        out["blocked_fraction"] = {name: float(curve[name][0]) for name in ("mean", "lo", "hi")}
+        out["forecast"] = {"time_s": (idx * dt).tolist(), **{name: curve[name].tolist() for name in ("mean", "lo", "hi")}}
+        out["over_threshold"] = {t: _band(band["over_threshold"][:, j]) for j, t in enumerate(thresholds)}
+        out["clear_time_s"] = _band(band["t_clear_s"])
         return out
 
     def wait_forecast(self, *, members_done: int | None = None, timeout_s: float | None = None) -> dict:

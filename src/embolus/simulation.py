@@ -311,8 +311,36 @@ class Simulation:
 
     def fork(self) -> "Simulation":
         """An independent copy of the run in its current state (the tree and scenario are shared)."""
-        shared = [self.tree, self.scenario, self._prep, *self._tree, *self._paths]
-        return copy.deepcopy(self, memo={id(x): x for x in shared})
+        return copy.deepcopy(self, memo=self._shared())
+
+    def _shared(self) -> dict:
+        """What every copy of the run shares (a ``deepcopy`` memo)."""
+        return {id(x): x for x in [self.tree, self.scenario, self._prep, *self._tree, *self._paths]}
+
+    def snapshot(self, base: "Snapshot | None" = None) -> "Snapshot":
+        """A copy of the run kept for later (:meth:`Snapshot.restore`), compact when given a ``base``.
+
+        Parameters
+        ----------
+        base : Snapshot or None
+            A snapshot of any run on the same tree (a run at its start, say). The flow arrays (one
+            entry per vessel) are then kept as the entries that differ from the base's: a few per
+            blocked vessel. None: they are kept whole.
+
+        Returns
+        -------
+        Snapshot
+            Unchanged by anything done to this run or to the runs it restores.
+
+        Examples
+        --------
+        >>> sim = Simulation(Scenario(levels=6), seed=1, shower=False)
+        >>> start = sim.snapshot()
+        >>> later = sim.add_emboli([2.0], [0.3]).advance(5.0).snapshot(start)
+        >>> later.restore().finish().result().summary == sim.finish().result().summary
+        True
+        """
+        return Snapshot(self, base)
 
     # results
     def result(self) -> RunResult:
@@ -347,6 +375,40 @@ class Simulation:
     def __repr__(self) -> str:
         return (f"<Simulation seed={self.seed} member={self.member} now={self.now_s:g} s steps={self.steps} "
                 f"emboli={self.n_emboli} in_tree={int(self._c[engine.IN_TREE])}>")
+
+
+class Snapshot:
+    """A run kept compactly, from :meth:`Simulation.snapshot`; :meth:`restore` gives it back."""
+
+    def __init__(self, sim: Simulation, base: Snapshot | None = None):
+        memo = sim._shared()
+        memo[id(sim._flow)] = None  # kept below
+        self._shell = copy.deepcopy(sim, memo=memo)
+        if base is not None and base.tree is not sim.tree:
+            raise InvalidValue("base: a snapshot of a run on another tree")
+        self.tree = sim.tree
+        self._base = None if base is None else (base if base._base is None else base._base)
+        if self._base is None:
+            self._flow = tuple(a.copy() for a in sim._flow)
+        else:
+            self._flow = tuple((idx := np.flatnonzero(a != ref), a[idx]) for a, ref in zip(sim._flow, self._base._flow))
+
+    @property
+    def now_s(self) -> float:
+        """The run's clock when it was kept, s."""
+        return self._shell.now_s
+
+    def restore(self) -> Simulation:
+        """An independent run in the state kept (the snapshot stays as it is)."""
+        sim = copy.deepcopy(self._shell, memo=self._shell._shared())
+        if self._base is None:
+            arrays = [a.copy() for a in self._flow]
+        else:
+            arrays = [ref.copy() for ref in self._base._flow]
+            for a, (idx, values) in zip(arrays, self._flow):
+                a[idx] = values
+        sim._flow = engine.FlowState(*arrays)
+        return sim
 
 
 def _emboli(arrival, a0, life) -> engine.Emboli:
