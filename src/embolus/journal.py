@@ -92,7 +92,9 @@ class Journal:
         self.header = header
         self._records = records
         self._fh = fh
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the file's end and the records
+        self._sync_lock = threading.Lock()  # one fsync at a time, for every line written before it began
+        self._written = self._synced = 0  # lines written, and lines on disk, since opened
         #: a message when the last line was cut short by a crash and removed; else None
         self.recovered = recovered
 
@@ -267,21 +269,46 @@ class Journal:
         Raises
         ------
         InvalidValue
-            A record that is not one of those (nothing is written).
+            A record that is not one of those (nothing is written), or the file cannot be written.
         """
+        self.sync(self.write(records))
+
+    def write(self, records: list[dict]) -> int:
+        """Append ``records`` as one line, written to the file but not yet on disk: :meth:`sync` the
+        number this returns before acknowledging them. Threads that write at once share one fsync."""
         records = list(records)
         if not all(map(_is_record, records)):
             raise InvalidValue("records: each must be a detection (time_s, radius_mm, optional id) or a clock move (clock_s)")
-        if not records:
-            return
-        line = (json.dumps({"records": records}, allow_nan=False) + "\n").encode()
         with self._lock:
+            if not records:
+                return self._written
             if self._fh is None:
                 raise InvalidValue(f"journal = {str(self.path)!r}: is closed")
-            self._fh.write(line)
-            self._fh.flush()
-            os.fsync(self._fh.fileno())
+            line = (json.dumps({"records": records}, allow_nan=False) + "\n").encode()
+            try:
+                self._fh.write(line)
+                self._fh.flush()
+            except OSError as exc:
+                raise InvalidValue(f"journal = {str(self.path)!r}: cannot be written ({exc.strerror or exc}); "
+                                   "nothing of this was acknowledged") from None
             self._records.extend(records)
+            self._written += 1
+            return self._written
+
+    def sync(self, ticket: int) -> None:
+        """Return once the line ``ticket`` of :meth:`write` (and every one before it) is on disk."""
+        with self._sync_lock:
+            if self._synced >= ticket:
+                return
+            with self._lock:
+                upto = self._written
+                fd = self._fh.fileno()
+            try:
+                os.fsync(fd)
+            except OSError as exc:
+                raise InvalidValue(f"journal = {str(self.path)!r}: cannot be written to disk ({exc.strerror or exc}); "
+                                   "nothing of this was acknowledged") from None
+            self._synced = upto
 
     def records(self) -> list[dict]:
         """Every record, in journal order."""
@@ -329,7 +356,7 @@ class Journal:
 
     def close(self) -> None:
         """Close the file and release the lock."""
-        with self._lock:
+        with self._sync_lock, self._lock:
             if self._fh is not None:
                 self._fh.close()
                 self._fh = None

@@ -49,7 +49,9 @@ MIN_MEMBERS = 10
 #: the most detections one call of :meth:`Monitor.submit` takes
 MAX_ITEMS = 100_000
 #: how often (s) idle workers bring the members up to the clock
-TICK_S = 0.5
+TICK_S = 1.0
+#: while members finish, the forecast's band is made again at most this often (s)
+BAND_EVERY_S = 0.2
 #: the longest ``max_late_s`` (s) a monitor takes: a day
 MAX_LATE_LIMIT = 86_400.0
 
@@ -347,16 +349,18 @@ class Monitor:
                 if d.time_s is None:
                     record["stamped"] = True
                 new.append(record)
-            self.journal.append(new)
+            ticket = self.journal.write(new)  # a repeat waits for its first to be on disk, too
             for r in new:
                 self._accept_record(r)
             total = len(self._times)
-            if new:
-                with self._cond:
-                    self._n = total
-                    self._arrays = (np.array(self._times), np.array(self._radii))
+        self.journal.sync(ticket)  # submits at once share one fsync
         if new:
-            self._wake()
+            with self._cond:
+                if total > self._n:  # the members see it: every detection before it is on disk too
+                    self._n = total
+                    self._arrays = (np.array(self._times[:total]), np.array(self._radii[:total]))
+                self._version += 1
+                self._cond.notify_all()
         return {"accepted": len(new), "duplicates": duplicates, "emboli": total}
 
     def detections(self) -> list[dict]:
@@ -380,6 +384,7 @@ class Monitor:
             now = self.now_s()
             with self._cond:
                 n, arrays = self._n, self._arrays
+            waiting = min(self._times[n:], default=math.inf)  # accepted, not yet on disk
         with self._cond:
             self._start_generation(n)
             g = self._gen
@@ -387,11 +392,11 @@ class Monitor:
             for k in range(self.members):  # in order, so the first members done give a band soon
                 if k not in self._busy and k not in recs:
                     self._busy.add(k)
-                    return k, g, arrays, now, True
+                    return k, g, arrays, now, waiting, True
             for k in range(self.members):  # all done: bring the members up to the clock
                 if k not in self._busy and self._at[k] < now - TICK_S:
                     self._busy.add(k)
-                    return k, g, arrays, now, False
+                    return k, g, arrays, now, waiting, False
         return None
 
     def _start_generation(self, n: int) -> None:
@@ -417,7 +422,7 @@ class Monitor:
                     if self._version == seen and not self._closing:
                         self._cond.wait(TICK_S)
                 continue
-            k, g, (times, radii), now, forecast = job
+            k, g, (times, radii), now, waiting, forecast = job
             record = None
             try:
                 if self._members[k] is None:
@@ -426,7 +431,7 @@ class Monitor:
                 m = self._members[k]
                 pending = times[g:]
                 # snapshots at or before keep_from go: later detections lie after it
-                keep_from = min(now - self.max_late_s, float(pending.min()) if pending.shape[0] else now)
+                keep_from = min(now - self.max_late_s, float(pending.min()) if pending.shape[0] else now, waiting)
                 m.update(times, radii, g, now, self.snapshot_every_s, keep_from)
                 if forecast and g > 0:
                     record = m.forecast(self.scenario)
@@ -456,11 +461,15 @@ class Monitor:
             recs = self._recs[g]
             return g, [recs[k] for k in sorted(recs)]
 
-    def _band(self, g: int, records: list) -> dict:
-        """The members' f(t) (padded with 0 after each clears), its mean and 2.5-97.5% range, and the
-        scalars the forecast shows: the numbers of :func:`~embolus.ensemble.add_band`, made with NumPy."""
+    def _curves(self, g: int, records: list, latest: bool = False) -> tuple[int, dict]:
+        """(members in it, band): the members' f(t) (padded with 0 after each clears), its mean and
+        2.5-97.5% range, and the scalars the forecast shows: the numbers of
+        :func:`~embolus.ensemble.add_band`, made with NumPy. While members finish, it is made again
+        at most every :data:`BAND_EVERY_S` (with the members then done), and at once for the last."""
         key = (g, len(records))
-        if self._cache is None or self._cache[0] != key:
+        cache = self._cache
+        fresh = cache is not None and cache[0][0] == g and time.monotonic() - cache[2] < BAND_EVERY_S
+        if cache is None or (cache[0] != key and (latest or not fresh or len(records) == self.members)):
             n_time = max(r["blocked_fraction"].shape[0] for r in records)
             f = np.zeros((len(records), n_time))
             for i, r in enumerate(records):
@@ -468,8 +477,8 @@ class Monitor:
             band = {"mean": np.mean(f, axis=0), "lo": np.quantile(f, 0.025, axis=0), "hi": np.quantile(f, 0.975, axis=0),
                     "over_threshold": np.stack([r["over_threshold"] for r in records]),
                     "t_clear_s": np.array([r["t_clear_s"] for r in records], dtype=float)}
-            self._cache = (key, band)
-        return self._cache[1]
+            self._cache = (key, band, time.monotonic())
+        return self._cache[0][1], self._cache[1]
 
     def ensemble(self) -> EnsembleResult | None:
         """The served forecast as an :class:`~embolus.results.EnsembleResult` (the members done so
@@ -515,6 +524,9 @@ class Monitor:
         ...     f["emboli"], f["blocked_fraction"], f["clear_time_s"]["mean"]
         (0, {'mean': 0.0, 'lo': 0.0, 'hi': 0.0}, None)
         """
+        return self._forecast(max_points)
+
+    def _forecast(self, max_points: int | None, latest: bool = False) -> dict:
         if max_points is not None:
             max_points = check_range("max_points", max_points, "axis_points")
         self._raise_failure()
@@ -532,7 +544,8 @@ class Monitor:
                        over_threshold={t: dict(zero) for t in thresholds},
                        clear_time_s={"mean": None, "lo": None, "hi": None})
             return out
-        band = self._band(g, records)
+        done, band = self._curves(g, records, latest)
+        out["members_done"] = done
         n_time = band["mean"].shape[0]
         idx = np.arange(i, n_time) if i < n_time else np.array([i])  # after every member has cleared: 0
         if max_points is not None and idx.shape[0] > max_points:
@@ -579,7 +592,7 @@ class Monitor:
                 if left is not None and left <= 0:
                     raise TimeoutError(f"no forecast of all {n} detections with {want} members within {timeout_s:g} s")
                 self._cond.wait(left if left is not None else 1.0)
-        return self.forecast()
+        return self._forecast(None, latest=True)
 
     def close(self) -> None:
         """Stop the members and close the journal (everything accepted is in it already)."""
