@@ -510,3 +510,11 @@ def test_kill_9_and_the_same_command_loses_nothing_and_changes_no_number(tmp_pat
         p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=30)
     assert p.returncode == 143 and err.strip().endswith("the same command resumes") and "Traceback" not in err
+
+
+def test_the_help_loads_no_web_server():
+    code = ("import sys; from embolus.cli import build_parser; build_parser().parse_known_args(['monitor', '--journal', 'x']); "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'starlette', 'uvicorn', 'anyio', 'numba', 'xarray'}))")
+    env = {**os.environ, "PYTHONPATH": os.path.join(os.path.dirname(__file__), "..", "src")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60, check=True).stdout
+    assert out.strip() == "[]"

@@ -67,6 +67,15 @@ class Refused(Exception):
 def is_loopback(host: str) -> bool:
     """True when ``host`` names this machine only: ``localhost`` or a loopback address.
 
+    Parameters
+    ----------
+    host : str
+        An address or host name.
+
+    Returns
+    -------
+    bool
+
     Examples
     --------
     >>> is_loopback("127.0.0.1"), is_loopback("::1"), is_loopback("0.0.0.0"), is_loopback("example.org")
@@ -121,6 +130,21 @@ def parse_json(body: bytes):
     """The JSON value of a request body; :class:`Refused` (400) with one line when it is not one.
 
     Numbers must be finite: ``NaN``, ``Infinity`` and numbers too large for a float are refused.
+
+    Parameters
+    ----------
+    body : bytes
+        The request body, UTF-8.
+
+    Returns
+    -------
+    object
+        What the JSON says.
+
+    Raises
+    ------
+    Refused
+        Status 400 with one line: not UTF-8, not JSON, nested too deeply, or a number not finite.
 
     Examples
     --------
@@ -199,6 +223,15 @@ class Notices:
 
 def detection_points(records) -> list[list[float]]:
     """[time in s, diameter in um] of each detection record, sorted by time.
+
+    Parameters
+    ----------
+    records : list of dict
+        Detections as the journal keeps them: ``time_s`` (s) and ``diameter_um`` (um) or ``radius_mm`` (mm).
+
+    Returns
+    -------
+    list of [float, float]
 
     Examples
     --------
@@ -435,7 +468,7 @@ class Replayer(_Feed):
             self._halt.wait(wait)
 
 
-class Broadcaster:
+class _Broadcaster:
     """Looks at the monitor every ``poll_s`` and keeps the latest event of each kind, numbered, for every client.
 
     The forecast is only sent when it differs from the last one sent.
@@ -543,7 +576,7 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
     from starlette.routing import Route
 
     notices = notices if notices is not None else Notices(stream=None)
-    broadcaster = Broadcaster(monitor, notices, poll_s)
+    broadcaster = _Broadcaster(monitor, notices, poll_s)
     halt = halt if halt is not None else threading.Event()
     static = resources.files("embolus") / "static"
     assets = {name: (static.joinpath(*name.split("/")).read_bytes(), kind) for name, kind in ASSETS.items()}
@@ -655,6 +688,23 @@ def listen(host: str, port: int) -> socket.socket:
     """A listening TCP socket on ``host``:``port`` (0: a free port), or InvalidValue in one line.
 
     Bound before the monitor starts, so that a port in use is refused before any journal is made.
+
+    Parameters
+    ----------
+    host : str
+        An address or host name.
+    port : int
+        The TCP port; 0 for any free one.
+
+    Returns
+    -------
+    socket.socket
+        Listening, non-blocking.
+
+    Raises
+    ------
+    InvalidValue
+        When the address cannot be listened on.
 
     Examples
     --------
