@@ -518,3 +518,42 @@ def test_the_help_loads_no_web_server():
     env = {**os.environ, "PYTHONPATH": os.path.join(os.path.dirname(__file__), "..", "src")}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_a_followed_file_gives_the_monitor_what_the_same_emboli_file_gives_a_run(tmp_path):
+    import numpy as np
+
+    from embolus import Scenario
+    from embolus.inputs import load_emboli
+    from embolus.monitor import Monitor
+
+    source = os.path.join(EXAMPLES, "emboli.csv")
+    lines = open(source).read().splitlines(keepends=True)
+    path = tmp_path / "doppler.csv"
+    with Monitor(Scenario(levels=6), journal=tmp_path / "j.jsonl", members=2, seed=1, clock="data") as m:
+        with running(Follower(str(path), m, Notices(stream=None), poll_s=0.02)), open(path, "w") as fh:
+            for start in range(0, len(lines), 97):  # written in pieces that cut lines in two
+                fh.write("".join(lines[start:start + 97])[:-3])
+                fh.flush()
+                time.sleep(0.03)
+                fh.write("".join(lines[start:start + 97])[-3:])
+                fh.flush()
+            wait_for(lambda: len(m.detections()) == len(lines) - 2, timeout=30)
+        times, radii = m.journal.emboli()
+    want_t, want_r = load_emboli(source)
+    assert np.array_equal(times, want_t) and np.array_equal(radii, want_r)
+
+
+@pytest.mark.parametrize("chunk", [4096, Follower.CHUNK])
+def test_follow_skips_a_line_too_long_to_be_a_detection_and_goes_on(tmp_path, chunk):
+    path = tmp_path / "doppler.csv"
+    with open(path, "w") as fh:
+        fh.write('time_s,diameter_um\n1.0,50\n"' + "9" * (3 * Follower.LONGEST) + '\n2.0,60\n3.0,"' + "7" * 200000 + "\n4.0,70\n")
+    m, notes = FakeMonitor(), Notices(stream=None)
+    feed = Follower(str(path), m, notes, poll_s=0.02)
+    feed.CHUNK = chunk  # the long line arrives in pieces, or whole
+    with running(feed):
+        wait_for(lambda: len(m.items) == 3)
+    assert [it["time_s"] for it in m.items] == [1.0, 2.0, 4.0]
+    assert [t for t in texts(notes) if "longer than" in t] == [
+        f"--follow doppler.csv line {n}: longer than {Follower.LONGEST} bytes; skipped" for n in (3, 5)]

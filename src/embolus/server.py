@@ -290,6 +290,8 @@ class Follower(_Feed):
     """
 
     SIZE = ("diameter_um", "radius_mm")
+    #: bytes read at a time, and the longest line taken
+    CHUNK, LONGEST = 1 << 20, 1 << 16
 
     def __init__(self, path: str, monitor, notices: Notices, poll_s: float = 0.2):
         super().__init__(monitor, notices, "follow")
@@ -299,7 +301,10 @@ class Follower(_Feed):
     @staticmethod
     def parse_line(text: str, header: list[str], number: int) -> dict:
         """One data line as a detection; ValueError naming the column when a value is not a number."""
-        cells = [c.strip() for c in next(csv.reader([text]))]
+        try:
+            cells = [c.strip() for c in next(csv.reader([text]))]
+        except csv.Error as exc:
+            raise ValueError(f"not a line of CSV ({exc})") from None
         if len(cells) != len(header):
             raise ValueError(f"{len(cells)} values for the {len(header)} columns of the header")
         row = dict(zip(header, cells))
@@ -336,8 +341,8 @@ class Follower(_Feed):
                     self.notices.add(f"--follow {self.name_}: cannot be read ({exc.strerror}); trying again")
                     self._halt.wait(5.0)
                     continue
-                pending, number, header, header_bad = b"", 0, None, False
-            data = fh.read()
+                pending, number, header, header_bad, too_long = b"", 0, None, False, False
+            data = fh.read(self.CHUNK)
             if not data:
                 if self._replaced(fh):
                     self.notices.add(f"--follow {self.name_}: the file was replaced or cut short; reading it from the start")
@@ -350,6 +355,12 @@ class Follower(_Feed):
             items = []
             for raw in lines:
                 number += 1
+                if too_long:  # the end of a line too long to be a detection
+                    too_long = False
+                    continue
+                if len(raw) > self.LONGEST:
+                    self.notices.add(f"--follow {self.name_} line {number}: longer than {self.LONGEST} bytes; skipped")
+                    continue
                 try:
                     text = raw.decode("utf-8").split("#", 1)[0].strip()
                 except UnicodeDecodeError:
@@ -358,7 +369,7 @@ class Follower(_Feed):
                 if not text:
                     continue
                 if header is None:
-                    header = [c.strip() for c in next(csv.reader([text]))]
+                    header = [c.strip() for c in text.split(",")]
                     continue
                 problem = self.check_header(header)
                 if problem:
@@ -371,6 +382,10 @@ class Follower(_Feed):
                 except ValueError as exc:
                     self.notices.add(f"--follow {self.name_} line {number}: {exc}; skipped")
             self.submit(items)
+            if len(pending) > self.LONGEST:
+                if not too_long:
+                    self.notices.add(f"--follow {self.name_} line {number + 1}: longer than {self.LONGEST} bytes; skipped")
+                pending, too_long = b"", True
         if fh is not None:
             fh.close()
 
