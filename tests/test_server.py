@@ -233,7 +233,7 @@ def test_a_declared_length_over_the_limit_is_413_at_once(served):
     s, m = served()
     host, port = s.socket.getsockname()[:2]
     with socket.create_connection((host, port), timeout=10) as sock:
-        sock.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+        sock.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                      b"Content-Length: %d\r\n\r\n" % (MAX_BODY + 1))
         reply = recv_reply(sock)  # answered without a byte of the body sent
     assert reply.startswith(b"HTTP/1.1 413") and b'"error"' in reply
@@ -244,7 +244,7 @@ def test_a_streamed_body_is_cut_off_at_the_limit_while_it_streams(served):
     s, m = served()
     host, port = s.socket.getsockname()[:2]
     with socket.create_connection((host, port), timeout=10) as sock:
-        sock.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+        sock.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                      b"Transfer-Encoding: chunked\r\n\r\n")
         chunk = b" " * 65536
         sent = 0
@@ -311,7 +311,7 @@ def test_events_push_the_forecast_and_the_detections_as_they_change(served):
     s, m = served()
     host, port = s.socket.getsockname()[:2]
     with socket.create_connection((host, port), timeout=10) as sock:
-        sock.sendall(b"GET /api/events HTTP/1.0\r\nHost: x\r\n\r\n")
+        sock.sendall(b"GET /api/events HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n")
         f = sock.makefile("rb")
         head = b""
         while not head.endswith(b"\r\n\r\n"):
@@ -557,3 +557,15 @@ def test_follow_skips_a_line_too_long_to_be_a_detection_and_goes_on(tmp_path, ch
     assert [it["time_s"] for it in m.items] == [1.0, 2.0, 4.0]
     assert [t for t in texts(notes) if "longer than" in t] == [
         f"--follow doppler.csv line {n}: longer than {Follower.LONGEST} bytes; skipped" for n in (3, 5)]
+
+
+@pytest.mark.parametrize("host, status", [("evil.example", 400), ("evil.example:8050", 400), ("127.0.0.1.evil.example", 400),
+                                          ("", 400), ("localhost:8050", 200), ("127.0.0.1", 200), ("LOCALHOST", 200)])
+def test_on_loopback_only_requests_naming_this_machine_are_answered(served, host, status):
+    s, m = served()
+    for method, path, body in (("GET", "/api/forecast", None), ("POST", "/api/emboli", {"time_s": 1, "diameter_um": 5})):
+        got, _, data = call(s, method, path, body, {"Host": host})
+        assert got == status, (method, host)
+        if status == 400:
+            assert "answers to 127.0.0.1 or localhost only" in one_line_error(data)
+    assert len(m.items) == (status == 200)

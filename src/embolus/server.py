@@ -52,6 +52,8 @@ ASSETS = {
 SECURITY_HEADERS = {"X-Content-Type-Options": "nosniff", "X-Frame-Options": "DENY", "Referrer-Policy": "no-referrer",
                     "Content-Security-Policy": "default-src 'self'; frame-ancestors 'none'"}
 MIN_TOKEN = 12
+#: the Host header of a request to a monitor on loopback, without its port
+LOOPBACK_NAMES = {"localhost", "127.0.0.1", "[::1]"}
 #: the most points of the forecast curve an event carries (GET /api/forecast carries every step)
 EVENT_POINTS = 600
 
@@ -558,7 +560,7 @@ class _Broadcaster:
 
 
 def create_app(monitor, *, token: str | None = None, notices: Notices | None = None, poll_s: float = 0.25,
-               halt: threading.Event | None = None):
+               halt: threading.Event | None = None, loopback: bool = False):
     """The Starlette application of a monitor.
 
     Parameters
@@ -573,6 +575,10 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
         How often the forecast is looked at for the event stream, s.
     halt : threading.Event or None
         Set to end the event streams (at shutdown); set also when the application shuts down.
+    loopback : bool
+        Served on loopback only: a request must name this machine in its Host header
+        (``localhost``, ``127.0.0.1`` or ``[::1]``), so that no web page can reach the monitor by
+        DNS rebinding (a name of its own made to point at 127.0.0.1).
 
     Returns
     -------
@@ -604,6 +610,11 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
     def guarded(endpoint):
         async def handle(request):
             try:
+                if loopback:
+                    host = request.headers.get("host", "").lower()
+                    name = host.rsplit(":", 1)[0] if not host.endswith("]") else host
+                    if name not in LOOPBACK_NAMES:
+                        raise Refused(400, f"Host {host[:80]!r}: this monitor answers to 127.0.0.1 or localhost only")
                 response = await endpoint(request)
             except Refused as exc:
                 return error(exc.status, str(exc), {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None)
@@ -793,7 +804,8 @@ class MonitorServer:
             self.feeds.append(Replayer(replay, monitor, self.notices, speed))
         self.socket = sock if sock is not None else listen(host, port)
         self.halt = threading.Event()
-        self.app = create_app(monitor, token=token, notices=self.notices, poll_s=poll_s, halt=self.halt)
+        self.app = create_app(monitor, token=token, notices=self.notices, poll_s=poll_s, halt=self.halt,
+                              loopback=is_loopback(self.socket.getsockname()[0]))
         config = uvicorn.Config(self.app, log_level="warning", access_log=False, timeout_graceful_shutdown=2,
                                 lifespan="on", h11_max_incomplete_event_size=64 * 1024, server_header=False)
         halt = self.halt
