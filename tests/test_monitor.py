@@ -296,3 +296,45 @@ def test_kill_9_at_any_moment_changes_nothing(tmp_path):
     with Journal.open(journal, SMALL, members=4, clock="data") as j:
         kept = [d["id"] for d in j.detections()]
     assert sorted(kept) == sorted(d["id"] for d in items)  # every one, once
+
+
+def test_detections_a_run_could_not_take_are_refused_before_any_member_sees_them(tmp_path):
+    fine = Scenario(levels=4, dt=1e-3, thresholds=(1.0,))
+    with Monitor(fine, journal=tmp_path / "d.jsonl", members=1, seed=1, clock="data") as m:
+        with pytest.raises(InvalidValue, match=r"emboli: times_s = 900000.0: the run would record \d+ steps"):
+            m.submit({"time_s": 9e5, "radius_mm": 0.1})
+        with pytest.raises(InvalidValue, match=r"emboli\[0\].radius_mm = 1\d+: must be a finite number"):
+            m.submit({"time_s": 1.0, "radius_mm": 10**400})
+        assert m.submit({"time_s": 1.0, "radius_mm": 0.01})["accepted"] == 1
+        assert m.wait_forecast(timeout_s=300)["emboli"] == 1
+    with Monitor(SMALL, journal=tmp_path / "w.jsonl", members=1, seed=1) as m:
+        with pytest.raises(InvalidValue, match=r"emboli\[0\].time_s = 1000.0: \d+(\.\d+)? s ahead of the monitor's clock"):
+            m.submit({"time_s": 1000.0, "radius_mm": 0.01})
+
+
+def test_requests_at_once_share_fsyncs_and_a_repeat_is_counted_once(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    items = example(200)
+    with Monitor(SMALL, journal=tmp_path / "j.jsonl", members=2, seed=1, clock="data", max_late_s=1e4) as m:
+        with ThreadPoolExecutor(16) as pool:
+            acks = list(pool.map(m.submit, items + items))  # each sent twice, at once
+        assert sum(a["accepted"] for a in acks) == 200 and sum(a["duplicates"] for a in acks) == 200
+        f = m.wait_forecast(timeout_s=300)
+        ens = m.ensemble().dataset
+        ref = reference(m, tmp_path)
+    assert f["emboli"] == 200
+    with Journal.open(tmp_path / "j.jsonl", SMALL, members=2, clock="data") as j:
+        assert sorted(d["id"] for d in j.detections()) == sorted(d["id"] for d in items)
+    assert_same_ensemble(ens, ref)
+
+
+def test_a_hand_edited_journal_is_held_to_what_the_monitor_accepts(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Monitor(SMALL, journal=path, members=1, seed=1, clock="data") as m:
+        m.submit(example(2))
+    text = path.read_text().replace('"radius_mm": ', '"radius_mm": -', 1)
+    path.write_text(text)
+    with pytest.raises(InvalidValue, match=r"detection 1.radius_mm = -0.\d+: must not be below 0"):
+        Journal.open(path, SMALL, members=1, clock="data")
+    assert path.read_text() == text

@@ -84,7 +84,10 @@ class Detection(NamedTuple):
 def _item_number(where: str, name: str, value, low: float = 0.0) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise InvalidType(f"{where}.{name} = {value!r:.80}: must be a number")
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # a whole number too large for a float
+        x = math.inf
     if not math.isfinite(x):
         raise InvalidValue(f"{where}.{name} = {value!r}: must be a finite number")
     if x < low:

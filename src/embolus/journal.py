@@ -26,7 +26,7 @@ import numpy as np
 
 from ._version import __version__
 from .fileio import atomic_path
-from .inputs import ID_CHARS, ID_MAX
+from .inputs import ID_CHARS, ID_MAX, check_detection
 from .scenario import Scenario
 from .simulation import check_seed, new_seed
 from .validation import InvalidType, InvalidValue, check_choice, check_range
@@ -229,6 +229,9 @@ class Journal:
             raise InvalidValue(f"{where}: not a journal of embolus (it has no header line)")
         header = parsed[0]
         records = [r for batch in parsed[1:] for r in batch["records"]]
+        for i, r in enumerate(records):  # a hand-edited journal is held to what the monitor accepts
+            if "clock_s" not in r:
+                check_detection(f"{where}: detection {i + 1}", {"time_s": None, **r, "diameter_um": None})
         recovered = None
         if cut is not None:
             fh.truncate(good)

@@ -48,6 +48,8 @@ __all__ = ["MAX_ITEMS", "MIN_MEMBERS", "Monitor"]
 MIN_MEMBERS = 10
 #: the most detections one call of :meth:`Monitor.submit` takes
 MAX_ITEMS = 100_000
+#: under the wall clock, how far (s) ahead of the clock a detection may be timed (the clocks of two machines differ)
+EARLY_S = 60.0
 #: how often (s) idle workers bring the members up to the clock
 TICK_S = 1.0
 #: while members finish, the forecast's band is made again at most this often (s)
@@ -59,10 +61,9 @@ MAX_LATE_LIMIT = 86_400.0
 class _Member:
     """One member: its run at its clock, its snapshots and the detections it holds."""
 
-    def __init__(self, scenario: Scenario, tree, seed: int, k: int, base: Snapshot | None):
+    def __init__(self, scenario: Scenario, tree, seed: int, k: int, base: Snapshot):
         self.sim = Simulation(scenario, seed=seed, member=k, tree=tree, shower=False)
-        #: what the snapshots are kept against: any run on the tree at its start (shared by the members)
-        self.base = self.sim.snapshot() if base is None else base
+        self.base = base  # what the snapshots are kept against: a run on the tree at its start
         self.n = 0  # it holds the first n accepted detections
         self.snaps = [(0, self.sim.snapshot(self.base), 0)]  # (grid index j: at j * every s, the run, detections it holds)
         self.rollbacks = 0
@@ -172,6 +173,7 @@ class Monitor:
         scenario.check_resources(members, "the monitor")
         self.scenario = scenario
         self.tree = tree_for(scenario)  # one for every member
+        self._probe = Simulation(scenario, seed=0, tree=self.tree, shower=False)  # checks detections as a run would
         self.journal = Journal.open(journal, scenario, seed=seed, members=members, clock=clock)
         self.seed = self.journal.seed
         self.members = members
@@ -194,7 +196,7 @@ class Monitor:
         self._arrays = (np.array(self._times), np.array(self._radii))
         self._version = 0
         self._members = [None] * members
-        self._base = None  # the snapshot of a run at its start that every member's snapshots are kept against
+        self._base = self._probe.snapshot()  # a run at its start: every member's snapshots are kept against it
         self._busy: set[int] = set()
         self._at = [-1.0] * members  # each member's clock (-1: not made)
         self._gen = self._n  # the detections the forecast in the making covers
@@ -342,6 +344,9 @@ class Monitor:
                 if t < now - self.max_late_s:
                     raise InvalidValue(f"{where}.time_s = {t!r}: {now - t:g} s behind the monitor's clock ({now:g} s); "
                                        f"at most max_late_s = {self.max_late_s:g} s late is taken")
+                if self.clock == "wall" and t > now + EARLY_S:
+                    raise InvalidValue(f"{where}.time_s = {t!r}: {t - now:g} s ahead of the monitor's clock ({now:g} s); "
+                                       f"a detection is timed before it arrives (at most {EARLY_S:g} s ahead: clocks differ)")
                 record = {"time_s": t, "radius_mm": d.radius_mm, d.size_column: d.size}
                 if d.id is not None:
                     record["id"] = d.id
@@ -349,6 +354,11 @@ class Monitor:
                 if d.time_s is None:
                     record["stamped"] = True
                 new.append(record)
+            if new:
+                try:
+                    self._probe.check_emboli([r["time_s"] for r in new], [r["radius_mm"] for r in new], known=len(self._times))
+                except (InvalidValue, InvalidType) as exc:
+                    raise type(exc)(f"emboli: {exc}") from None
             ticket = self.journal.write(new)  # a repeat waits for its first to be on disk, too
             for r in new:
                 self._accept_record(r)
@@ -427,7 +437,6 @@ class Monitor:
             try:
                 if self._members[k] is None:
                     self._members[k] = _Member(self.scenario, self.tree, self.seed, k, self._base)
-                    self._base = self._members[k].base
                 m = self._members[k]
                 pending = times[g:]
                 # snapshots at or before keep_from go: later detections lie after it

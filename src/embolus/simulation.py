@@ -213,26 +213,9 @@ class Simulation:
     def add_emboli(self, times_s, radii_mm) -> "Simulation":
         """Emboli not known when the run began: arrival times (s, not before :attr:`now_s`) and
         initial radii (mm, >= 0), one each. Emboli at the same time keep the order given."""
-        times = _finite_array("times_s", times_s)
-        radii = _finite_array("radii_mm", radii_mm)
-        if times.shape != radii.shape:
-            raise InvalidValue(f"times_s and radii_mm: {times.shape[0]} times but {radii.shape[0]} radii; give one radius per time")
+        times, radii = self._checked(times_s, radii_mm, self.now_s, self.n_emboli)
         if times.shape[0] == 0:
             return self
-        now = self.now_s
-        if np.any(times < now):
-            bad = float(times[np.argmin(times)])
-            raise InvalidValue(f"times_s = {bad!r}: before the clock ({now:g} s); emboli must not arrive in the past")
-        if np.any(radii < 0.0):
-            raise InvalidValue(f"radii_mm = {float(radii[np.argmin(radii)])!r}: must be >= 0")
-        for name, values, key in (("times_s", times, "time_s"), ("radii_mm", radii, "r_min")):
-            check_range(name, float(values.max()), key)  # within the physical ranges of emboli files
-        steps = self._prep.step_bound(steps_at_or_after(times[np.argmax(times)], self.scenario.dt).reshape(1),
-                                      np.array([radii.max() * MM]))
-        if steps > MAX_STEPS:
-            raise InvalidValue(f"times_s = {float(times.max())!r}: the run would record {steps} steps of dt = "
-                               f"{self.scenario.dt:g} s; at most {MAX_STEPS:.0e} are allowed (give a larger dt)")
-        check_bytes(steps * BYTES_PER_STEP + (self.n_emboli + times.shape[0]) * BYTES_PER_EMBOLUS, "the run with these emboli")
         order = np.argsort(times, kind="stable")
         times, radii = times[order], radii[order]
         first = int(self._c[engine.NEXT])
@@ -248,6 +231,53 @@ class Simulation:
             np.concatenate((old.active, np.zeros(times.shape[0], dtype=old.active.dtype))),
         )
         return self
+
+    def check_emboli(self, times_s, radii_mm, *, known: int = 0) -> None:
+        """Raise as :meth:`add_emboli` would for these emboli, the clock aside, in a run that holds
+        ``known`` emboli besides: so that they can be refused before any run takes them.
+
+        Parameters
+        ----------
+        times_s, radii_mm : array_like
+            Arrival times (s) and initial radii (mm), one each.
+        known : int
+            Emboli the run would hold besides these.
+
+        Raises
+        ------
+        InvalidValue, InvalidType
+            Not finite, outside the ranges of emboli files, or a run too long or too large.
+
+        Examples
+        --------
+        >>> Simulation(Scenario(levels=4, dt=1e-4), shower=False).check_emboli([9e5], [0.1])
+        Traceback (most recent call last):
+        ...
+        embolus.validation.InvalidValue: times_s = 900000.0: the run would record 9007351329 steps of dt = 0.0001 s; at most 1e+08 are allowed (give a larger dt)
+        """
+        self._checked(times_s, radii_mm, None, check_range("known", known, "n_emboli") if known else 0)
+
+    def _checked(self, times_s, radii_mm, now: float | None, known: int) -> tuple[np.ndarray, np.ndarray]:
+        times = _finite_array("times_s", times_s)
+        radii = _finite_array("radii_mm", radii_mm)
+        if times.shape != radii.shape:
+            raise InvalidValue(f"times_s and radii_mm: {times.shape[0]} times but {radii.shape[0]} radii; give one radius per time")
+        if times.shape[0] == 0:
+            return times, radii
+        if now is not None and np.any(times < now):
+            bad = float(times[np.argmin(times)])
+            raise InvalidValue(f"times_s = {bad!r}: before the clock ({now:g} s); emboli must not arrive in the past")
+        if np.any(radii < 0.0):
+            raise InvalidValue(f"radii_mm = {float(radii[np.argmin(radii)])!r}: must be >= 0")
+        for name, values, key in (("times_s", times, "time_s"), ("radii_mm", radii, "r_min")):
+            check_range(name, float(values.max()), key)  # within the physical ranges of emboli files
+        steps = self._prep.step_bound(steps_at_or_after(times[np.argmax(times)], self.scenario.dt).reshape(1),
+                                      np.array([radii.max() * MM]))
+        if steps > MAX_STEPS:
+            raise InvalidValue(f"times_s = {float(times.max())!r}: the run would record {steps} steps of dt = "
+                               f"{self.scenario.dt:g} s; at most {MAX_STEPS:.0e} are allowed (give a larger dt)")
+        check_bytes(steps * BYTES_PER_STEP + (known + times.shape[0]) * BYTES_PER_EMBOLUS, "the run with these emboli")
+        return times, radii
 
     # running it
     def advance(self, until_s, progress=None) -> "Simulation":
