@@ -88,9 +88,15 @@ def test_the_forecast_grows_member_by_member_and_only_the_clock_moves_it_on(tmp_
     rigid = SMALL.replace(deformable=False)  # held long
     with Monitor(rigid, journal=tmp_path / "j.jsonl", members=MIN_MEMBERS + 4, seed=5, clock="data", workers=1) as m:
         assert m.forecast()["emboli"] == 0
+        seen = m.wait_change(timeout_s=0)
         m.submit(example(40))
-        first = m.wait_forecast(members_done=MIN_MEMBERS, timeout_s=300)
-        assert MIN_MEMBERS <= first["members_done"]
+        done = []
+        while not done or done[-1] < MIN_MEMBERS + 4:
+            seen = m.wait_change(seen, timeout_s=300)
+            f = m.forecast()
+            if f["emboli"] == 40:
+                done.append(f["members_done"])
+        assert done == sorted(done) and done[0] >= MIN_MEMBERS  # served from 10 members on, and only more
         full = m.wait_forecast(timeout_s=300)
         assert full["members_done"] == MIN_MEMBERS + 4
         m.set_clock(full["now_s"] + 60.0)
@@ -161,10 +167,16 @@ def test_the_wall_clock_and_the_data_clock(tmp_path):
         b = m.now_s()
         stamped = m.detections()[0]["time_s"]
         assert 0.0 <= a <= stamped <= b
+        time.sleep(1.0)
+        m.submit({"time_s": m.now_s() - 0.5, "diameter_um": 90})  # late, as every detection is
         f = m.wait_forecast(timeout_s=300)
+        ens = m.ensemble().dataset
     with Monitor(SMALL, journal=tmp_path / "w.jsonl", members=1) as again:  # the same origin, the same seed
         assert again.now_s() >= b and again.seed == m.seed
-        assert again.wait_forecast(timeout_s=300)["clear_time_s"] == f["clear_time_s"]
+        g = again.wait_forecast(timeout_s=300)
+        assert g["clear_time_s"] == f["clear_time_s"] and g["over_threshold"] == f["over_threshold"]
+        assert_same_ensemble(again.ensemble().dataset, ens)
+        assert_same_ensemble(ens, reference(again, tmp_path))
     with pytest.raises(InvalidValue, match="was made with clock = wall, not data"):
         Monitor(SMALL, journal=tmp_path / "w.jsonl", members=1, clock="data")
 

@@ -40,7 +40,7 @@ from .results import EnsembleResult
 from .scenario import Scenario
 from .simulation import Simulation, Snapshot, tree_for
 from .study import member_record, study_attrs
-from .validation import InvalidType, InvalidValue, check_choice, check_range, check_real
+from .validation import InvalidType, InvalidValue, check_choice, check_int, check_range, check_real
 
 __all__ = ["MAX_ITEMS", "MIN_MEMBERS", "Monitor"]
 
@@ -194,7 +194,8 @@ class Monitor:
         self._cond = threading.Condition()
         self._n = len(self._times)  # detections the members may see
         self._arrays = (np.array(self._times), np.array(self._radii))
-        self._version = 0
+        self._version = 0  # anything the workers may act on
+        self._changes = 0  # anything a reader of the forecast may want to see (wait_change)
         self._members = [None] * members
         self._base = self._probe.snapshot()  # a run at its start: every member's snapshots are kept against it
         self._busy: set[int] = set()
@@ -370,6 +371,7 @@ class Monitor:
                     self._n = total
                     self._arrays = (np.array(self._times[:total]), np.array(self._radii[:total]))
                 self._version += 1
+                self._changes += 1
                 self._cond.notify_all()
         return {"accepted": len(new), "duplicates": duplicates, "emboli": total}
 
@@ -381,7 +383,44 @@ class Monitor:
     def _wake(self) -> None:
         with self._cond:
             self._version += 1
+            self._changes += 1
             self._cond.notify_all()
+
+    def wait_change(self, seen: int = 0, *, timeout_s: float | None = None) -> int:
+        """Wait until the forecast, the detections or the data clock change after ``seen`` (a count this
+        returned before; 0 at first), and return the count now: a server pushes a new forecast then.
+
+        Parameters
+        ----------
+        seen : int
+            The count of the last change seen.
+        timeout_s : float or None
+            Return after this long (s) even without a change; None: wait for one.
+
+        Returns
+        -------
+        int
+            The count of changes so far (``seen`` itself when the wait timed out).
+
+        Examples
+        --------
+        >>> import tempfile
+        >>> m = Monitor(Scenario(levels=4), journal=tempfile.mkdtemp() + "/c.jsonl", members=1, clock="data")
+        >>> seen = m.wait_change(timeout_s=0)
+        >>> m.set_clock(3.0)
+        >>> m.wait_change(seen, timeout_s=10) > seen
+        True
+        >>> m.close()
+        """
+        seen = check_int("seen", seen, 0)
+        deadline = None if timeout_s is None else time.monotonic() + check_real("timeout_s", timeout_s, 0.0)
+        with self._cond:
+            while self._changes <= seen and not self._closing and self._failure is None:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    break
+                self._cond.wait(left)
+            return self._changes
 
     def _raise_failure(self) -> None:
         if self._failure is not None:
@@ -458,6 +497,8 @@ class Monitor:
                     if len(self._recs[g]) >= min(MIN_MEMBERS, self.members) and (self._served is None or g > self._served):
                         self._served = g
                         self._recs = {h: r for h, r in self._recs.items() if h in (g, self._gen)}
+                    if g == self._served:
+                        self._changes += 1
                 self._version += 1
                 self._cond.notify_all()
 
