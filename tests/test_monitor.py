@@ -213,16 +213,17 @@ def test_a_cut_last_line_is_recovered_and_said(tmp_path):
         assert m.recovered is None and len(m.detections()) == 4
 
 
-def test_a_damaged_journal_or_another_file_is_refused_and_left_as_it_is(tmp_path):
+@pytest.mark.parametrize("line", [1, 2])  # a line in the middle; the last, whole (with its end) but not a record
+def test_a_damaged_journal_or_another_file_is_refused_and_left_as_it_is(tmp_path, line):
     path = tmp_path / "j.jsonl"
     with Monitor(SMALL, journal=path, members=1, seed=1, clock="data") as m:
         m.submit(example(2)[:1])
         m.submit(example(2)[1:])
     lines = path.read_bytes().split(b"\n")
-    lines[1] = lines[1][:10]
+    lines[line] = lines[line][:10]
     path.write_bytes(b"\n".join(lines))
     before = path.read_bytes()
-    with pytest.raises(InvalidValue, match="line 2 is not a record of the journal; the journal is damaged"):
+    with pytest.raises(InvalidValue, match=f"line {line + 1} is not a record of the journal; the journal is damaged"):
         Journal.open(path, SMALL, members=1, clock="data")
     assert path.read_bytes() == before
     csv = tmp_path / "emboli.csv"

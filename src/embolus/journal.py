@@ -218,10 +218,6 @@ class Journal:
             if not ok:
                 if i == 0:
                     raise InvalidValue(f"{where}: not a journal of embolus (its first line is not a journal's header)")
-                if i == len(lines) - 1 and cut is None:  # a whole last line that is not a record: cut short too
-                    good -= len(line) + 1
-                    cut = f"its last line was not a whole record ({len(line)} bytes, from a crash while it was written)"
-                    break
                 raise InvalidValue(f"{where}: line {i + 1} is not a record of the journal; the journal is damaged "
                                    "(it is kept as it is)")
             parsed.append(value)

@@ -634,6 +634,8 @@ class Monitor:
             while True:
                 if self._failure is not None:
                     break
+                if self._closing:
+                    raise RuntimeError("the monitor was closed")
                 n = self._n
                 g = self._served
                 if g == n and (n == 0 or len(self._recs.get(g, ())) >= want):
