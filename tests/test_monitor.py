@@ -88,9 +88,15 @@ def test_the_forecast_grows_member_by_member_and_only_the_clock_moves_it_on(tmp_
     rigid = SMALL.replace(deformable=False)  # held long
     with Monitor(rigid, journal=tmp_path / "j.jsonl", members=MIN_MEMBERS + 4, seed=5, clock="data", workers=1) as m:
         assert m.forecast()["emboli"] == 0
+        seen = m.wait_change(timeout_s=0)
         m.submit(example(40))
-        first = m.wait_forecast(members_done=MIN_MEMBERS, timeout_s=300)
-        assert MIN_MEMBERS <= first["members_done"]
+        done = []
+        while not done or done[-1] < MIN_MEMBERS + 4:
+            seen = m.wait_change(seen, timeout_s=300)
+            f = m.forecast()
+            if f["emboli"] == 40:
+                done.append(f["members_done"])
+        assert done == sorted(done) and done[0] >= MIN_MEMBERS  # served from 10 members on, and only more
         full = m.wait_forecast(timeout_s=300)
         assert full["members_done"] == MIN_MEMBERS + 4
         m.set_clock(full["now_s"] + 60.0)
@@ -161,10 +167,16 @@ def test_the_wall_clock_and_the_data_clock(tmp_path):
         b = m.now_s()
         stamped = m.detections()[0]["time_s"]
         assert 0.0 <= a <= stamped <= b
+        time.sleep(1.0)
+        m.submit({"time_s": m.now_s() - 0.5, "diameter_um": 90})  # late, as every detection is
         f = m.wait_forecast(timeout_s=300)
+        ens = m.ensemble().dataset
     with Monitor(SMALL, journal=tmp_path / "w.jsonl", members=1) as again:  # the same origin, the same seed
         assert again.now_s() >= b and again.seed == m.seed
-        assert again.wait_forecast(timeout_s=300)["clear_time_s"] == f["clear_time_s"]
+        g = again.wait_forecast(timeout_s=300)
+        assert g["clear_time_s"] == f["clear_time_s"] and g["over_threshold"] == f["over_threshold"]
+        assert_same_ensemble(again.ensemble().dataset, ens)
+        assert_same_ensemble(ens, reference(again, tmp_path))
     with pytest.raises(InvalidValue, match="was made with clock = wall, not data"):
         Monitor(SMALL, journal=tmp_path / "w.jsonl", members=1, clock="data")
 
@@ -201,16 +213,17 @@ def test_a_cut_last_line_is_recovered_and_said(tmp_path):
         assert m.recovered is None and len(m.detections()) == 4
 
 
-def test_a_damaged_journal_or_another_file_is_refused_and_left_as_it_is(tmp_path):
+@pytest.mark.parametrize("line", [1, 2])  # a line in the middle; the last, whole (with its end) but not a record
+def test_a_damaged_journal_or_another_file_is_refused_and_left_as_it_is(tmp_path, line):
     path = tmp_path / "j.jsonl"
     with Monitor(SMALL, journal=path, members=1, seed=1, clock="data") as m:
         m.submit(example(2)[:1])
         m.submit(example(2)[1:])
     lines = path.read_bytes().split(b"\n")
-    lines[1] = lines[1][:10]
+    lines[line] = lines[line][:10]
     path.write_bytes(b"\n".join(lines))
     before = path.read_bytes()
-    with pytest.raises(InvalidValue, match="line 2 is not a record of the journal; the journal is damaged"):
+    with pytest.raises(InvalidValue, match=f"line {line + 1} is not a record of the journal; the journal is damaged"):
         Journal.open(path, SMALL, members=1, clock="data")
     assert path.read_bytes() == before
     csv = tmp_path / "emboli.csv"
@@ -296,3 +309,45 @@ def test_kill_9_at_any_moment_changes_nothing(tmp_path):
     with Journal.open(journal, SMALL, members=4, clock="data") as j:
         kept = [d["id"] for d in j.detections()]
     assert sorted(kept) == sorted(d["id"] for d in items)  # every one, once
+
+
+def test_detections_a_run_could_not_take_are_refused_before_any_member_sees_them(tmp_path):
+    fine = Scenario(levels=4, dt=1e-3, thresholds=(1.0,))
+    with Monitor(fine, journal=tmp_path / "d.jsonl", members=1, seed=1, clock="data") as m:
+        with pytest.raises(InvalidValue, match=r"emboli: times_s = 900000.0: the run would record \d+ steps"):
+            m.submit({"time_s": 9e5, "radius_mm": 0.1})
+        with pytest.raises(InvalidValue, match=r"emboli\[0\].radius_mm = 1\d+: must be a finite number"):
+            m.submit({"time_s": 1.0, "radius_mm": 10**400})
+        assert m.submit({"time_s": 1.0, "radius_mm": 0.01})["accepted"] == 1
+        assert m.wait_forecast(timeout_s=300)["emboli"] == 1
+    with Monitor(SMALL, journal=tmp_path / "w.jsonl", members=1, seed=1) as m:
+        with pytest.raises(InvalidValue, match=r"emboli\[0\].time_s = 1000.0: \d+(\.\d+)? s ahead of the monitor's clock"):
+            m.submit({"time_s": 1000.0, "radius_mm": 0.01})
+
+
+def test_requests_at_once_share_fsyncs_and_a_repeat_is_counted_once(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    items = example(200)
+    with Monitor(SMALL, journal=tmp_path / "j.jsonl", members=2, seed=1, clock="data", max_late_s=1e4) as m:
+        with ThreadPoolExecutor(16) as pool:
+            acks = list(pool.map(m.submit, items + items))  # each sent twice, at once
+        assert sum(a["accepted"] for a in acks) == 200 and sum(a["duplicates"] for a in acks) == 200
+        f = m.wait_forecast(timeout_s=300)
+        ens = m.ensemble().dataset
+        ref = reference(m, tmp_path)
+    assert f["emboli"] == 200
+    with Journal.open(tmp_path / "j.jsonl", SMALL, members=2, clock="data") as j:
+        assert sorted(d["id"] for d in j.detections()) == sorted(d["id"] for d in items)
+    assert_same_ensemble(ens, ref)
+
+
+def test_a_hand_edited_journal_is_held_to_what_the_monitor_accepts(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Monitor(SMALL, journal=path, members=1, seed=1, clock="data") as m:
+        m.submit(example(2))
+    text = path.read_text().replace('"radius_mm": ', '"radius_mm": -', 1)
+    path.write_text(text)
+    with pytest.raises(InvalidValue, match=r"detection 1.radius_mm = -0.\d+: must not be below 0"):
+        Journal.open(path, SMALL, members=1, clock="data")
+    assert path.read_text() == text
