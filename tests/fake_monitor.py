@@ -14,6 +14,8 @@ class FakeMonitor:
         self.calls = 0
         self.time = 0.0
         self.lock = threading.Lock()
+        self.changes = 0
+        self.changed = threading.Condition(self.lock)
 
     def submit(self, items):
         self.calls += 1
@@ -37,6 +39,8 @@ class FakeMonitor:
             self.items += fresh
             if self.clock == "data" and fresh:
                 self.time = max(self.time, *(it["time_s"] for it in fresh))
+            self.changes += 1
+            self.changed.notify_all()
         return {"accepted": len(fresh), "duplicates": len(batch) - len(fresh), "emboli": len(self.items)}
 
     def set_clock(self, time_s):
@@ -44,7 +48,15 @@ class FakeMonitor:
             raise ValueError("set_clock: the clock is the wall clock; only a data clock is set")
         if time_s < self.time:
             raise ValueError(f"time_s = {time_s!r}: the clock is at {self.time:g} s and never goes back")
-        self.time = float(time_s)
+        with self.lock:
+            self.time = float(time_s)
+            self.changes += 1
+            self.changed.notify_all()
+
+    def wait_change(self, seen=0, *, timeout_s=None):
+        with self.lock:
+            self.changed.wait_for(lambda: self.changes > seen, timeout_s)
+            return self.changes
 
     def now_s(self):
         return self.time

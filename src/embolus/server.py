@@ -54,6 +54,8 @@ SECURITY_HEADERS = {"X-Content-Type-Options": "nosniff", "X-Frame-Options": "DEN
 MIN_TOKEN = 12
 #: the Host header of a request to a monitor on loopback, without its port
 LOOPBACK_NAMES = {"localhost", "127.0.0.1", "[::1]"}
+#: the shortest time between two looks at the monitor for the event stream, s
+MIN_SPACING_S = 0.1
 #: the most points of the forecast curve an event carries (GET /api/forecast carries every step)
 EVENT_POINTS = 600
 
@@ -486,12 +488,14 @@ class Replayer(_Feed):
 
 
 class _Broadcaster:
-    """Looks at the monitor every ``poll_s`` and keeps the latest event of each kind, numbered, for every client.
+    """Looks at the monitor whenever it changes (:meth:`Monitor.wait_change`), and at least every
+    ``poll_s`` (the wall clock moves on its own), at most every :data:`MIN_SPACING_S`; keeps the
+    latest event of each kind, numbered, for every client.
 
     The forecast is only sent when it differs from the last one sent.
     """
 
-    def __init__(self, monitor, notices: Notices, poll_s: float = 0.25):
+    def __init__(self, monitor, notices: Notices, poll_s: float = 1.0):
         self.monitor, self.notices, self.poll_s = monitor, notices, poll_s
         self.events = {}  # kind -> (number, data)
         self.number = 0
@@ -518,6 +522,7 @@ class _Broadcaster:
 
     async def run(self, halt: threading.Event):
         self.changed = asyncio.Condition()
+        seen = 0
         while not halt.is_set():
             try:
                 changed = await asyncio.to_thread(self.update)
@@ -530,7 +535,11 @@ class _Broadcaster:
             if changed:
                 async with self.changed:
                     self.changed.notify_all()
-            await asyncio.sleep(self.poll_s)
+            await asyncio.sleep(MIN_SPACING_S)
+            try:
+                seen = await asyncio.to_thread(self.monitor.wait_change, seen, timeout_s=self.poll_s)
+            except Exception:  # the monitor failed or closed: update() says why
+                await asyncio.sleep(self.poll_s)
         if self.changed is not None:
             async with self.changed:
                 self.changed.notify_all()
@@ -559,7 +568,7 @@ class _Broadcaster:
                     pass
 
 
-def create_app(monitor, *, token: str | None = None, notices: Notices | None = None, poll_s: float = 0.25,
+def create_app(monitor, *, token: str | None = None, notices: Notices | None = None, poll_s: float = 1.0,
                halt: threading.Event | None = None, loopback: bool = False):
     """The Starlette application of a monitor.
 
@@ -572,7 +581,8 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
     notices : Notices or None
         Messages shown on the dashboard (a fresh, silent one when None).
     poll_s : float
-        How often the forecast is looked at for the event stream, s.
+        The longest time between two looks at the forecast for the event stream, s (it is
+        looked at whenever the monitor changes, too).
     halt : threading.Event or None
         Set to end the event streams (at shutdown); set also when the application shuts down.
     loopback : bool
@@ -775,7 +785,7 @@ class MonitorServer:
     notices : Notices or None
         Where messages go (default: stderr and the dashboard).
     poll_s : float
-        How often the forecast is looked at for the dashboard, s.
+        The longest time between two looks at the forecast for the dashboard, s.
 
     Raises
     ------
@@ -792,7 +802,7 @@ class MonitorServer:
 
     def __init__(self, monitor, *, host: str = "127.0.0.1", port: int = 8050, sock=None, token: str | None = None,
                  follow: str | None = None, replay: str | None = None, speed: float = 1.0,
-                 notices: Notices | None = None, poll_s: float = 0.25):
+                 notices: Notices | None = None, poll_s: float = 1.0):
         import uvicorn
 
         check_bind(host, port if port != 0 else 1, token)
