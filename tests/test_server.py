@@ -569,3 +569,13 @@ def test_on_loopback_only_requests_naming_this_machine_are_answered(served, host
         if status == 400:
             assert "answers to 127.0.0.1 or localhost only" in one_line_error(data)
     assert len(m.items) == (status == 200)
+
+
+def test_the_example_script_posts_a_file_and_a_retry_counts_nothing_twice(served):
+    s, m = served()
+    script = os.path.join(EXAMPLES, "post_detections.py")
+    for expected in ("'accepted': 200, 'duplicates': 0", "'accepted': 0, 'duplicates': 200"):
+        out = subprocess.run([sys.executable, script, "--url", s.url.rstrip("/"), os.path.join(EXAMPLES, "sizes.csv")],
+                             capture_output=True, text=True, timeout=60, check=True).stdout
+        assert expected in out
+    assert len(m.items) == 200
