@@ -4,6 +4,7 @@ detections and sees the numbers and the charts change by themselves, without a r
 
 import json
 import os
+import re
 import urllib.request
 
 import pytest
@@ -80,8 +81,10 @@ def test_the_dashboard_follows_the_detections_by_itself(browser, live):
     curve, sent = browser.execute_script("return dashboard.charts.forecast.data"), monitor.forecast(max_points=EVENT_POINTS)
     assert curve[0] == [t / 60 for t in sent["forecast"]["time_s"]]
     assert curve[1] == pytest.approx([100 * x for x in sent["forecast"]["mean"]])
-    clear_in = (final["clear_time_s"]["mean"] - final["now_s"]) / 60
-    assert text(browser, "clear-in").endswith("min") and str(int(clear_in // 60)) in text(browser, "clear-in")
+    shown_clear = re.fullmatch(r"(?:(\d+) h )?(\d+) min", text(browser, "clear-in"))
+    minutes = 60 * int(shown_clear[1] or 0) + int(shown_clear[2])
+    assert abs(minutes - (final["clear_time_s"]["mean"] - final["now_s"]) / 60) <= 0.5
+    assert text(browser, "behind") == "(8 of 8 simulations)"
     rows = [r.text for r in browser.find_elements("css selector", "#shares tr")]
     assert [r.split()[0:2] for r in rows] == [["10", "min"], ["1", "h"], ["2", "h"]]
     assert browser.execute_script("return performance.getEntriesByType('navigation').length") == loads  # no reload

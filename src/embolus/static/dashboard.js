@@ -104,6 +104,7 @@ function showForecast(f) {
     ? `Based on all ${all} simulations of this case. Ranges hold 95% of them.`
     : `Based on ${done} of ${all} simulations so far (more are running). Ranges hold 95% of them.`)
     + behind + " The forecast assumes no more bubbles.";
+  $("behind").textContent = `(${done} of ${all} simulations)`;
   const p = f.forecast || {};
   const t = (p.time_s || []).map((s) => s / 60);
   const pc = (a) => (a || []).map((x) => (x === null ? null : 100 * x));
