@@ -266,6 +266,22 @@ class _Feed(threading.Thread):
         except Exception as exc:  # a feed that dies says so in one line; the monitor goes on
             self.notices.add(f"{self.name[8:]} stopped: {type(exc).__name__}: {exc}")
 
+    def submit(self, labelled: list[tuple[str, dict]], where: str) -> None:
+        """The detections all at once; when that is refused, one by one, so that only the bad ones
+        are skipped, each said in one line: ``where label: why; skipped``."""
+        if not labelled:
+            return
+        try:
+            self.monitor.submit([item for _, item in labelled])
+            return
+        except (InvalidValue, InvalidType, ValueError, TypeError):
+            pass
+        for label, item in labelled:
+            try:
+                self.monitor.submit(item)
+            except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
+                self.notices.add(f"{where} {label}: {_without_item(exc)}; skipped")
+
 
 class Follower(_Feed):
     """Tail a CSV file that detection software appends to, with the columns of an emboli file.
@@ -382,10 +398,10 @@ class Follower(_Feed):
                         header_bad = True
                     continue
                 try:
-                    items.append((number, self.parse_line(text, header, number)))
+                    items.append((f"line {number}", self.parse_line(text, header, number)))
                 except ValueError as exc:
                     self.notices.add(f"--follow {self.name_} line {number}: {exc}; skipped")
-            self.submit(items)
+            self.submit(items, f"--follow {self.name_}")
             if len(pending) > self.LONGEST:
                 if not too_long:
                     self.notices.add(f"--follow {self.name_} line {number + 1}: longer than {self.LONGEST} bytes; skipped")
@@ -401,26 +417,11 @@ class Follower(_Feed):
         own = os.fstat(fh.fileno())
         return (st.st_ino, st.st_dev) != (own.st_ino, own.st_dev) or st.st_size < fh.tell()
 
-    def submit(self, items) -> None:
-        """All the lines at once; when that is refused, line by line, so that only bad lines are skipped."""
-        if not items:
-            return
-        try:
-            self.monitor.submit([item for _, item in items])
-            return
-        except (InvalidValue, InvalidType, ValueError, TypeError):
-            pass
-        for number, item in items:
-            try:
-                self.monitor.submit(item)
-            except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
-                self.notices.add(f"--follow {self.name_} line {number}: {_without_item(exc)}; skipped")
-
 
 def _without_item(exc) -> str:
     """A monitor's message about item 0 of a one-item request, without the item."""
     text = str(exc)
-    for prefix in ("item 0: ", "item 0, ", "items[0]: ", "items[0]."):
+    for prefix in ("emboli[0].", "emboli[0]: "):
         if text.startswith(prefix):
             return text[len(prefix):]
     return text
@@ -475,7 +476,7 @@ class Replayer(_Feed):
             due = [d for d in pending if d["time_s"] <= now]
             if due:
                 pending = pending[len(due):]
-                self.monitor.submit(due)
+                self.submit([(f"row {d['id'][7:]}", d) for d in due], f"--replay {self.name_}")
                 if not pending:
                     self.notices.add(f"replay of {self.name_}: all {len(self.detections)} detections given")
             try:
