@@ -250,6 +250,13 @@ def test_bad_options(tmp_path):
         Monitor(Scenario(levels=10, emboli="examples/emboli.csv"), journal=j)
     with pytest.raises(InvalidType, match="journal = 3"):
         Monitor(SMALL, journal=3)
+    with pytest.raises(InvalidValue, match="journal = '/dev/null': is not a regular file"):
+        Monitor(SMALL, journal="/dev/null")
+    with pytest.raises(InvalidValue, match="journal = .*: folder .* does not exist"):
+        Monitor(SMALL, journal=tmp_path / "no" / "j.jsonl")
+    if os.path.isdir("/proc"):  # a folder nobody can write in, root included
+        with pytest.raises(InvalidValue, match="journal = '/proc/j.jsonl': cannot be written"):
+            Monitor(SMALL, journal="/proc/j.jsonl")
     assert not j.exists()
 
 

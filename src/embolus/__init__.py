@@ -24,6 +24,8 @@ _EXPORTS = {
     "run_ensemble": "ensemble",
     "run_sweep": "sweep",
     "run_sensitivity": "sensitivity",
+    "Monitor": "monitor",
+    "Journal": "journal",
 }
 
 __all__ = sorted([*_EXPORTS, "__version__"])

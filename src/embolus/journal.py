@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
-from .fileio import atomic_path
+from .fileio import atomic_path, check_writable
 from .inputs import ID_CHARS, ID_MAX, check_detection
 from .scenario import Scenario
 from .simulation import check_seed, new_seed
@@ -169,10 +169,13 @@ class Journal:
             seed = check_seed(seed)
         if path.is_dir():
             raise InvalidValue(f"{where}: is a folder, not a file")
+        if path.exists() and not path.is_file():
+            raise InvalidValue(f"{where}: is not a regular file (a device, a pipe or a socket)")
         folder = path.parent if str(path.parent) else Path(".")
         if not folder.is_dir():
             raise InvalidValue(f"{where}: folder {str(folder)!r} does not exist")
         if not path.exists() or path.stat().st_size == 0:
+            check_writable(folder, where)
             header = {"title": TITLE, "format": FORMAT, "embolus_version": __version__,
                       "seed": str(new_seed() if seed is None else seed), "members": members, "clock": clock,
                       "scenario": scenario.to_dict()}
