@@ -373,23 +373,6 @@ def check_monitor_options(args) -> str:
     return args.clock or ("data" if args.replay is not None else "wall")
 
 
-def check_journal(path) -> None:
-    """Raise UsageError unless ``path`` is, or can be made as, a file."""
-    from pathlib import Path
-
-    from .fileio import check_writable
-
-    p = Path(path)
-    if p.is_dir():
-        raise UsageError(f"--journal = {path!r}: is a folder, not a file")
-    folder = p.parent if str(p.parent) else Path(".")
-    if not folder.is_dir():
-        raise UsageError(f"--journal = {path!r}: folder {str(folder)!r} does not exist")
-    check_writable(folder, f"--journal = {path!r}")
-    if p.exists() and not os.access(p, os.W_OK | os.R_OK):
-        raise UsageError(f"--journal = {path!r}: cannot be read and written (permission denied)")
-
-
 def cmd_monitor(args) -> int:
     from .fileio import check_apart
     from .inputs import check_path, load_emboli
@@ -398,7 +381,6 @@ def cmd_monitor(args) -> int:
     scenario = scenario_from_args(args)
     clock = check_monitor_options(args)
     check_bind(args.host, args.port, args.token)
-    check_journal(args.journal)
     feeds = [("--follow", args.follow), ("--replay", args.replay)]
     check_apart([("--journal", args.journal)], input_files(args, scenario) + feeds)
     if args.follow is not None and os.path.isdir(args.follow):
