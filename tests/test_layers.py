@@ -17,9 +17,11 @@ LAYERS = [
     ["engine"],
     ["results"],
     ["simulation", "reference"],
-    ["parallel", "store", "study", "ensemble", "sweep", "sensitivity"],
+    ["parallel", "store", "study", "ensemble", "sweep", "sensitivity", "journal"],
+    ["monitor"],
     ["vessels", "plots", "tree_plot", "vtk_export"],
     ["figures"],
+    ["server"],
     ["cli_args"],
     ["cli", "cli_trees"],
 ]

@@ -257,26 +257,9 @@ class Simulation:
         Simulation
             This simulation, to chain calls.
         """
-        times = _finite_array("times_s", times_s)
-        radii = _finite_array("radii_mm", radii_mm)
-        if times.shape != radii.shape:
-            raise InvalidValue(f"times_s and radii_mm: {times.shape[0]} times but {radii.shape[0]} radii; give one radius per time")
+        times, radii = self._checked(times_s, radii_mm, self.now_s, self.n_emboli)
         if times.shape[0] == 0:
             return self
-        now = self.now_s
-        if np.any(times < now):
-            bad = float(times[np.argmin(times)])
-            raise InvalidValue(f"times_s = {bad!r}: before the clock ({now:g} s); emboli must not arrive in the past")
-        if np.any(radii < 0.0):
-            raise InvalidValue(f"radii_mm = {float(radii[np.argmin(radii)])!r}: must be >= 0")
-        for name, values, key in (("times_s", times, "time_s"), ("radii_mm", radii, "r_min")):
-            check_range(name, float(values.max()), key)  # within the physical ranges of emboli files
-        steps = self._prep.step_bound(steps_at_or_after(times[np.argmax(times)], self.scenario.dt).reshape(1),
-                                      np.array([radii.max() * MM]))
-        if steps > MAX_STEPS:
-            raise InvalidValue(f"times_s = {float(times.max())!r}: the run would record {steps} steps of dt = "
-                               f"{self.scenario.dt:g} s; at most {MAX_STEPS:.0e} are allowed (give a larger dt)")
-        check_bytes(steps * BYTES_PER_STEP + (self.n_emboli + times.shape[0]) * BYTES_PER_EMBOLUS, "the run with these emboli")
         order = np.argsort(times, kind="stable")
         times, radii = times[order], radii[order]
         first = int(self._c[engine.NEXT])
@@ -292,6 +275,53 @@ class Simulation:
             np.concatenate((old.active, np.zeros(times.shape[0], dtype=old.active.dtype))),
         )
         return self
+
+    def check_emboli(self, times_s, radii_mm, *, known: int = 0) -> None:
+        """Raise as :meth:`add_emboli` would for these emboli, the clock aside, in a run that holds
+        ``known`` emboli besides: so that they can be refused before any run takes them.
+
+        Parameters
+        ----------
+        times_s, radii_mm : array_like
+            Arrival times (s) and initial radii (mm), one each.
+        known : int
+            Emboli the run would hold besides these.
+
+        Raises
+        ------
+        InvalidValue, InvalidType
+            Not finite, outside the ranges of emboli files, or a run too long or too large.
+
+        Examples
+        --------
+        >>> Simulation(Scenario(levels=4, dt=1e-4), shower=False).check_emboli([9e5], [0.1])
+        Traceback (most recent call last):
+        ...
+        embolus.validation.InvalidValue: times_s = 900000.0: the run would record 9007351329 steps of dt = 0.0001 s; at most 1e+08 are allowed (give a larger dt)
+        """
+        self._checked(times_s, radii_mm, None, check_range("known", known, "n_emboli") if known else 0)
+
+    def _checked(self, times_s, radii_mm, now: float | None, known: int) -> tuple[np.ndarray, np.ndarray]:
+        times = _finite_array("times_s", times_s)
+        radii = _finite_array("radii_mm", radii_mm)
+        if times.shape != radii.shape:
+            raise InvalidValue(f"times_s and radii_mm: {times.shape[0]} times but {radii.shape[0]} radii; give one radius per time")
+        if times.shape[0] == 0:
+            return times, radii
+        if now is not None and np.any(times < now):
+            bad = float(times[np.argmin(times)])
+            raise InvalidValue(f"times_s = {bad!r}: before the clock ({now:g} s); emboli must not arrive in the past")
+        if np.any(radii < 0.0):
+            raise InvalidValue(f"radii_mm = {float(radii[np.argmin(radii)])!r}: must be >= 0")
+        for name, values, key in (("times_s", times, "time_s"), ("radii_mm", radii, "r_min")):
+            check_range(name, float(values.max()), key)  # within the physical ranges of emboli files
+        steps = self._prep.step_bound(steps_at_or_after(times[np.argmax(times)], self.scenario.dt).reshape(1),
+                                      np.array([radii.max() * MM]))
+        if steps > MAX_STEPS:
+            raise InvalidValue(f"times_s = {float(times.max())!r}: the run would record {steps} steps of dt = "
+                               f"{self.scenario.dt:g} s; at most {MAX_STEPS:.0e} are allowed (give a larger dt)")
+        check_bytes(steps * BYTES_PER_STEP + (known + times.shape[0]) * BYTES_PER_EMBOLUS, "the run with these emboli")
+        return times, radii
 
     # running it
     def advance(self, until_s, progress=None) -> "Simulation":
@@ -381,8 +411,36 @@ class Simulation:
         Simulation
             The copy; advancing it leaves this one as it is.
         """
-        shared = [self.tree, self.scenario, self._prep, *self._tree, *self._paths]
-        return copy.deepcopy(self, memo={id(x): x for x in shared})
+        return copy.deepcopy(self, memo=self._shared())
+
+    def _shared(self) -> dict:
+        """What every copy of the run shares (a ``deepcopy`` memo)."""
+        return {id(x): x for x in [self.tree, self.scenario, self._prep, *self._tree, *self._paths]}
+
+    def snapshot(self, base: "Snapshot | None" = None) -> "Snapshot":
+        """A copy of the run kept for later (:meth:`Snapshot.restore`), compact when given a ``base``.
+
+        Parameters
+        ----------
+        base : Snapshot or None
+            A snapshot of any run on the same tree (a run at its start, say). The flow arrays (one
+            entry per vessel) are then kept as the entries that differ from the base's: a few per
+            blocked vessel. None: they are kept whole.
+
+        Returns
+        -------
+        Snapshot
+            Unchanged by anything done to this run or to the runs it restores.
+
+        Examples
+        --------
+        >>> sim = Simulation(Scenario(levels=6), seed=1, shower=False)
+        >>> start = sim.snapshot()
+        >>> later = sim.add_emboli([2.0], [0.3]).advance(5.0).snapshot(start)
+        >>> later.restore().finish().result().summary == sim.finish().result().summary
+        True
+        """
+        return Snapshot(self, base)
 
     # results
     def result(self) -> RunResult:
@@ -423,6 +481,40 @@ class Simulation:
     def __repr__(self) -> str:
         return (f"<Simulation seed={self.seed} member={self.member} now={self.now_s:g} s steps={self.steps} "
                 f"emboli={self.n_emboli} in_tree={int(self._c[engine.IN_TREE])}>")
+
+
+class Snapshot:
+    """A run kept compactly, from :meth:`Simulation.snapshot`; :meth:`restore` gives it back."""
+
+    def __init__(self, sim: Simulation, base: Snapshot | None = None):
+        memo = sim._shared()
+        memo[id(sim._flow)] = None  # kept below
+        self._shell = copy.deepcopy(sim, memo=memo)
+        if base is not None and base.tree is not sim.tree:
+            raise InvalidValue("base: a snapshot of a run on another tree")
+        self.tree = sim.tree
+        self._base = None if base is None else (base if base._base is None else base._base)
+        if self._base is None:
+            self._flow = tuple(a.copy() for a in sim._flow)
+        else:
+            self._flow = tuple((idx := np.flatnonzero(a != ref), a[idx]) for a, ref in zip(sim._flow, self._base._flow))
+
+    @property
+    def now_s(self) -> float:
+        """The run's clock when it was kept, s."""
+        return self._shell.now_s
+
+    def restore(self) -> Simulation:
+        """An independent run in the state kept (the snapshot stays as it is)."""
+        sim = copy.deepcopy(self._shell, memo=self._shell._shared())
+        if self._base is None:
+            arrays = [a.copy() for a in self._flow]
+        else:
+            arrays = [ref.copy() for ref in self._base._flow]
+            for a, (idx, values) in zip(arrays, self._flow):
+                a[idx] = values
+        sim._flow = engine.FlowState(*arrays)
+        return sim
 
 
 def _emboli(arrival, a0, life) -> engine.Emboli:
