@@ -25,12 +25,13 @@ from .routing import choose
 # embolus status
 WAITING, NEW, FREE, HELD, EXITED, DISSOLVED = 0, 1, 2, 3, 4, 5
 
-# counters; RESUME: 1 + the place in the active list where a step stopped for routing draws (0: none)
-K, NEXT, ENTERED, EXITED_N, DISSOLVED_N, HELD_N, IN_TREE, VERSION, N_ACTIVE, N_IV, U_POS, RESUME = range(12)
-N_COUNTERS = 12
+# counters; RESUME: 1 + the place in the active list where a step stopped for routing draws or a network
+# solve (0: none); DIRTY: a territory's root conductance changed since the network was last solved
+K, NEXT, ENTERED, EXITED_N, DISSOLVED_N, HELD_N, IN_TREE, VERSION, N_ACTIVE, N_IV, U_POS, RESUME, DIRTY = range(13)
+N_COUNTERS = 13
 
 # return codes of advance
-FINISHED, NEED_UNIFORMS, NEED_INTERVALS, STOPPED = range(4)
+FINISHED, NEED_UNIFORMS, NEED_INTERVALS, STOPPED, NEED_NETWORK = range(5)
 
 
 class TreeArrays(NamedTuple):
@@ -66,6 +67,7 @@ class Emboli(NamedTuple):
     dp_cache: np.ndarray
     dp_version: np.ndarray
     active: np.ndarray  # the emboli in the tree, in order of arrival
+    entry: np.ndarray  # the vessel each enters: 0, or its territory's root in a forest
 
 
 class Params(NamedTuple):
@@ -89,6 +91,23 @@ class Records(NamedTuple):
     iv: np.ndarray
 
 
+class Forest(NamedTuple):
+    """The territories of a network run (empty ``roots``: one plain tree fed at ``p_in``).
+
+    Vessel 0 is a virtual root above the territory roots ``roots`` (vessels 1 .. T); every path
+    stops below it. ``p_root`` is the pressure upstream of each root (Pa) and ``z_root`` the
+    network's resistance seen there (:func:`embolus.network.solve`), both set by the network solve.
+    Per step and territory the run records the blocked share, the emboli held and those in the tree.
+    """
+
+    roots: np.ndarray
+    p_root: np.ndarray
+    z_root: np.ndarray
+    fraction: np.ndarray  # (steps, T)
+    held: np.ndarray
+    in_tree: np.ndarray
+
+
 class Scratch(NamedTuple):
     path: np.ndarray
     path_g: np.ndarray
@@ -103,7 +122,7 @@ def _gather(path, n, G, out):
 
 
 @hot
-def _commit(v, tree, flow, scratch, have_path, c, paths, pst):
+def _commit(v, tree, flow, scratch, have_path, c, paths, pst, net):
     """Store v's path to the root after its blockage appeared or cleared."""
     parent, child_start, radius, resistance, below, weight = tree
     G, hold, no_flow, since = flow
@@ -111,26 +130,29 @@ def _commit(v, tree, flow, scratch, have_path, c, paths, pst):
         hld.commit(v, paths, pst, parent, child_start, resistance, below, hold)
     else:
         path, path_g = scratch.path, scratch.path_g
-        n = root_path(v, parent, path)
+        n = root_path(v, parent, path) - net
         if not have_path:
             path_conductance(path, n, False, G, child_start, resistance, hold, path_g)
+        g_root = G[path[n - 1]]
         commit_path(path, n, path_g, G, child_start, hold, no_flow, below)
+        if G[path[n - 1]] != g_root:
+            c[DIRTY] = 1
     c[VERSION] += 1
 
 
 @hot
-def _block(v, have_path, tree, flow, scratch, c, k, paths, pst):
+def _block(v, have_path, tree, flow, scratch, c, k, paths, pst, net):
     """Hold one more embolus in v; ``have_path`` says the scratch path already holds v's blocked path."""
     hold = flow.hold
     hold[v] += 1
     if hold[v] > 1:
         return
     flow.since[v] = k
-    _commit(v, tree, flow, scratch, have_path, c, paths, pst)
+    _commit(v, tree, flow, scratch, have_path, c, paths, pst, net)
 
 
 @hot
-def _unblock(v, tree, flow, iv, scratch, c, k, paths, pst):
+def _unblock(v, tree, flow, iv, scratch, c, k, paths, pst, net):
     hold, since = flow.hold, flow.since
     hold[v] -= 1
     if hold[v] > 0:
@@ -142,17 +164,24 @@ def _unblock(v, tree, flow, iv, scratch, c, k, paths, pst):
         iv[i, 2] = k
         c[N_IV] = i + 1
     since[v] = -1
-    _commit(v, tree, flow, scratch, False, c, paths, pst)
+    _commit(v, tree, flow, scratch, False, c, paths, pst, net)
 
 
 @hot
-def _drop(v, entering, deep, parent, child_start, resistance, G, hold, path, path_g, paths, pst, p_cap, pk):
-    """p_up(v) - p_cap, with v blocked when ``entering``: O(depth) walks, or O(log^2 n) on a ``deep`` tree."""
+def _drop(v, entering, deep, parent, child_start, resistance, G, hold, path, path_g, paths, pst, p_cap, pk, z, net):
+    """p_up(v) - p_cap, with v blocked when ``entering``: O(depth) walks, or O(log^2 n) on a ``deep`` tree.
+
+    In a forest the root's upstream pressure ``pk`` moves when v's blockage changes the root's
+    conductance by d: by the network's resistance ``z`` there, to p_cap + (pk - p_cap) / (1 + d z)
+    (the exact solve of the network with that one conductance changed).
+    """
     if deep:
         return hld.pressure_drop(v, entering, pk - p_cap, paths, pst, parent, child_start, resistance)
-    n = root_path(v, parent, path)
+    n = root_path(v, parent, path) - net
     if entering:
         path_conductance(path, n, True, G, child_start, resistance, hold, path_g)
+        if z > 0.0:
+            pk = p_cap + (pk - p_cap) / (1.0 + (path_g[n - 1] - G[path[n - 1]]) * z)
     else:
         _gather(path, n, G, path_g)
     return upstream_pressure(path, n, path_g, pk, p_cap, resistance, hold) - p_cap
@@ -160,7 +189,7 @@ def _drop(v, entering, deep, parent, child_start, resistance, G, hold, path, pat
 
 @hot
 def _held(e, v, entering, a, radius, parent, child_start, resistance, G, hold, path, path_g, paths, pst, deep,
-          dp_cache, dp_version, deformable, p_cap, stiction, pk, version):
+          dp_cache, dp_version, deformable, p_cap, stiction, pk, version, z, net):
     """The hold test of embolus e in vessel v (MODEL.md section 3), for rigid and deformable emboli.
 
     ``entering``: e has just arrived in v, so the pressure drop is the one with v blocked (and on a
@@ -176,19 +205,19 @@ def _held(e, v, entering, a, radius, parent, child_start, resistance, G, hold, p
     if not deformable:
         return True
     if entering:
-        dp = _drop(v, True, deep, parent, child_start, resistance, G, hold, path, path_g, paths, pst, p_cap, pk)
+        dp = _drop(v, True, deep, parent, child_start, resistance, G, hold, path, path_g, paths, pst, p_cap, pk, z, net)
     elif dp_version[e] == version:
         dp = dp_cache[e]
     else:
-        dp = _drop(v, False, deep, parent, child_start, resistance, G, hold, path, path_g, paths, pst, p_cap, pk)
+        dp = _drop(v, False, deep, parent, child_start, resistance, G, hold, path, path_g, paths, pst, p_cap, pk, z, net)
         dp_cache[e] = dp
         dp_version[e] = version
     return is_held(ae, r, dp, stiction, True)
 
 
 @hot
-def _hold(e, v, tree, flow, emb, par, scratch, c, k, paths, pst):
-    _block(v, par.deformable, tree, flow, scratch, c, k, paths, pst)
+def _hold(e, v, tree, flow, emb, par, scratch, c, k, paths, pst, net):
+    _block(v, par.deformable, tree, flow, scratch, c, k, paths, pst, net)
     emb.status[e] = HELD
     emb.dp_version[e] = -1
     c[HELD_N] += 1
@@ -277,12 +306,12 @@ def _descend_deep(e, v, tree, flow, emb, par, scratch, paths, pst, uniforms, c, 
         emb.pos[e] = v
         if a[e] >= radius[v]:
             if not deformable or is_held(a[e], radius[v], math.ldexp(q_in * km / r1, ex), stiction, True):
-                _hold(e, v, tree, flow, emb, par, scratch, c, k, paths, pst)
+                _hold(e, v, tree, flow, emb, par, scratch, c, k, paths, pst, 0)
                 return
 
 
 @step_loop
-def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k_stop):
+def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k_stop, forest):
     """Run steps ``c[K], c[K] + 1, ...`` until the run ends or ``k_stop``; return a code (see module).
 
     ``p_in[k]`` is the inlet pressure of step k (Pa); ``uniforms`` the routing draws, read from
@@ -291,18 +320,29 @@ def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k
     ``pst`` are the heavy-light decomposition of a deep tree (empty for a shallow one, which
     keeps the O(depth) kernels). A descent needs at most ``paths.depth1`` draws; when fewer are
     left the step stops there (``c[RESUME]``) and goes on at the next call.
+
+    ``forest`` (:class:`Forest`) holds the territories of a network run: each embolus enters its
+    ``entry`` root and feels that root's pressure; when a root's conductance changes the step
+    stops (``NEED_NETWORK``) for the caller to solve the network, and goes on at the next call.
     """
     # named groups unpacked once: locals keep the inner loops free of reference counting
     parent, child_start, radius, resistance, below, weight = tree
     G, hold, no_flow, since = flow
-    arrival, a0, life, a, a2, pos, status, dp_cache, dp_version, active = emb
+    arrival, a0, life, a, a2, pos, status, dp_cache, dp_version, active, entry = emb
     p_cap, stiction, deformable, dt, deformed, m0, m26 = par
     path, path_g, wf, fl = scratch
     iv = rec.iv
     m = arrival.shape[0]
-    n_term = below[0]
     depth1 = paths.depth1
     deep = paths.head.shape[0] > 0
+    roots = forest.roots
+    n_trees = roots.shape[0]
+    net = 1 if n_trees > 0 else 0
+    n_term = below[0]
+    if net:
+        n_term = 0
+        for t in range(n_trees):
+            n_term += below[roots[t]]
     while True:
         k = c[K]
         j0 = c[RESUME] - 1
@@ -326,7 +366,7 @@ def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k
             for _ in range(n_arr):
                 e = c[NEXT]
                 status[e] = NEW
-                pos[e] = 0
+                pos[e] = entry[e]
                 active[c[N_ACTIVE]] = e
                 c[N_ACTIVE] += 1
                 c[NEXT] += 1
@@ -348,7 +388,7 @@ def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k
                     gone = age >= life[e]
                 if gone:
                     if status[e] == HELD:
-                        _unblock(pos[e], tree, flow, iv, scratch, c, k, paths, pst)
+                        _unblock(pos[e], tree, flow, iv, scratch, c, k, paths, pst, net)
                         c[HELD_N] -= 1
                     status[e] = DISSOLVED
                     pos[e] = -1
@@ -359,6 +399,9 @@ def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k
                 else:
                     a[e] = radius_at_age(a0[e], age, life[e])
             j0 = 0
+            if net and c[DIRTY]:
+                c[RESUME] = 1
+                return NEED_NETWORK
 
         # 3. movement, in order of arrival
         for j in range(j0, c[N_ACTIVE]):
@@ -367,18 +410,27 @@ def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k
             if st == DISSOLVED:
                 continue
             v = pos[e]
+            pe, ze = pk, 0.0
+            if net:
+                pe, ze = forest.p_root[entry[e] - 1], forest.z_root[entry[e] - 1]
             if st == NEW or st == HELD:
                 held = _held(e, v, st == NEW, a, radius, parent, child_start, resistance, G, hold, path, path_g, paths, pst,
-                             deep, dp_cache, dp_version, deformable, p_cap, stiction, pk, c[VERSION])
+                             deep, dp_cache, dp_version, deformable, p_cap, stiction, pe, c[VERSION], ze, net)
                 if held and st == NEW:
-                    _hold(e, v, tree, flow, emb, par, scratch, c, k, paths, pst)
+                    _hold(e, v, tree, flow, emb, par, scratch, c, k, paths, pst, net)
+                    if net and c[DIRTY]:
+                        c[RESUME] = j + 2
+                        return NEED_NETWORK
                     continue
                 if held:
                     continue
                 if st == HELD:
-                    _unblock(v, tree, flow, iv, scratch, c, k, paths, pst)
+                    _unblock(v, tree, flow, iv, scratch, c, k, paths, pst, net)
                     c[HELD_N] -= 1
                 status[e] = FREE
+                if net and c[DIRTY]:  # it moves on once the network is solved
+                    c[RESUME] = j + 1
+                    return NEED_NETWORK
 
             if uniforms.shape[0] - c[U_POS] < depth1:
                 c[RESUME] = j + 1
@@ -388,9 +440,9 @@ def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k
                 continue
 
             # a free embolus: wait where there is no flow, else travel down
-            n = root_path(v, parent, path)
+            n = root_path(v, parent, path) - net
             _gather(path, n, G, path_g)
-            p_up = upstream_pressure(path, n, path_g, pk, p_cap, resistance, hold)
+            p_up = upstream_pressure(path, n, path_g, pe, p_cap, resistance, hold)
             if not (p_up - p_cap) * G[v] > 0.0:
                 continue
             while True:
@@ -411,10 +463,13 @@ def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k
                 v = lo + choose(u, wf[: hi - lo], fl[: hi - lo])
                 pos[e] = v
                 if _held(e, v, True, a, radius, parent, child_start, resistance, G, hold, path, path_g, paths, pst, False,
-                         dp_cache, dp_version, deformable, p_cap, stiction, pk, c[VERSION]):
-                    _hold(e, v, tree, flow, emb, par, scratch, c, k, paths, pst)
+                         dp_cache, dp_version, deformable, p_cap, stiction, pe, c[VERSION], ze, net):
+                    _hold(e, v, tree, flow, emb, par, scratch, c, k, paths, pst, net)
                     break
                 p_up = p_dn
+            if net and c[DIRTY]:
+                c[RESUME] = j + 2
+                return NEED_NETWORK
 
         # drop finished emboli from the active list, keeping the order of arrival
         n_act = 0
@@ -426,7 +481,22 @@ def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k
         c[N_ACTIVE] = n_act
 
         # 4. record
-        rec.blocked_fraction[k] = (pst.nf[1] if deep else no_flow[0]) / n_term
+        if net:
+            nf = 0
+            for t in range(n_trees):
+                r = roots[t]
+                nf += no_flow[r]
+                forest.fraction[k, t] = no_flow[r] / below[r]
+                forest.held[k, t] = 0
+                forest.in_tree[k, t] = 0
+            for j in range(c[N_ACTIVE]):
+                e = active[j]
+                forest.in_tree[k, entry[e] - 1] += 1
+                if status[e] == HELD:
+                    forest.held[k, entry[e] - 1] += 1
+            rec.blocked_fraction[k] = nf / n_term
+        else:
+            rec.blocked_fraction[k] = (pst.nf[1] if deep else no_flow[0]) / n_term
         rec.held[k] = c[HELD_N]
         rec.in_tree[k] = c[IN_TREE]
         c[K] = k + 1

@@ -72,6 +72,40 @@ def summarise(fraction, held, dt, arrival, longest_s, thresholds, entered, exite
     }
 
 
+def territory_summaries(anatomy: dict, dt: float, thresholds, censored: bool) -> dict:
+    """The run's summary keys for each territory of an anatomy, and ``tissue_ml_over_threshold``.
+
+    ``anatomy`` holds per territory (in order) its ``names``, ``tissue_ml``, terminal ``counts``,
+    the per-step ``fraction``/``held`` columns, the ``arrivals`` (steps) of its emboli and their
+    ``exited``/``dissolved`` counts; ``longest_s`` is every terminal's longest no-flow time, the
+    territories' terminals one after another. Each terminal stands for its territory's tissue
+    volume divided by its terminals.
+
+    Examples
+    --------
+    >>> a = {"names": ["T"], "tissue_ml": [10.0], "counts": [2], "fraction": np.zeros((3, 1)),
+    ...      "held": np.zeros((3, 1), dtype=int), "arrivals": [np.array([0])], "exited": [1], "dissolved": [0],
+    ...      "longest_s": np.array([700.0, 0.0])}
+    >>> territory_summaries(a, 1.0, (10.0,), False)["T"]["tissue_ml_over_threshold"]
+    {'600': 5.0}
+    """
+    out = {}
+    lo = 0
+    for t, name in enumerate(anatomy["names"]):
+        n = int(anatomy["counts"][t])
+        arrivals = np.asarray(anatomy["arrivals"][t], dtype=np.int64)
+        s = summarise(anatomy["fraction"][:, t], anatomy["held"][:, t], dt, arrivals, anatomy["longest_s"][lo:lo + n],
+                      thresholds, arrivals.shape[0], anatomy["exited"][t], anatomy["dissolved"][t], censored, 0, 0, "")
+        lo += n
+        for key in ("seed", "member", "version"):
+            del s[key]
+        tissue = float(anatomy["tissue_ml"][t])
+        s["tissue_ml"] = tissue
+        s["tissue_ml_over_threshold"] = {k: v * tissue for k, v in s["over_threshold"].items()}
+        out[name] = s
+    return out
+
+
 def blockage_variables(intervals) -> dict:
     """The run's blockages, one per (vessel, first step, end step): time = step x dt."""
     iv = np.asarray(intervals, dtype=np.int64).reshape(-1, 3)
@@ -209,6 +243,22 @@ class RunResult(Result):
             coords = {"time": ("time", a["time"], {"units": "s"}), "terminal": np.arange(a["longest_no_flow"].shape[0])}
             if a.get("inlet_pressure") is not None:
                 data["inlet_pressure"] = ("time", a["inlet_pressure"], {"long_name": "inlet pressure at the root", "units": "mmHg"})
+            an = a.get("anatomy")
+            if an is not None:
+                names = np.array(an["names"], dtype=str)
+                coords["territory"] = ("territory", names)
+                coords["vessel"] = ("vessel", np.array(an["vessel_ids"], dtype=str))
+                data["territory_blocked_fraction"] = (("time", "territory"), an["fraction"],
+                                                      {"long_name": "share of each territory's terminals with no flow", "units": "1"})
+                data["territory_held"] = (("time", "territory"), an["held"], {"long_name": "emboli held in each territory", "units": "1"})
+                data["territory_in_tree"] = (("time", "territory"), an["in_tree"],
+                                             {"long_name": "emboli in each territory's tree", "units": "1"})
+                data["tissue_ml"] = ("territory", np.asarray(an["tissue_ml"], dtype=float), {"long_name": "tissue volume", "units": "mL"})
+                data["terminal_territory"] = ("terminal", np.repeat(np.arange(names.shape[0]), an["counts"]),
+                                              {"long_name": "territory of each terminal (index)", "units": "1"})
+                data["network_flow"] = (("time", "vessel"), an["flow"] * 1e6,
+                                        {"long_name": "flow in each network vessel, signed from its 'from' node to its 'to' node",
+                                         "units": "mL/s"})
             if a.get("ids") is not None:
                 ids = a["ids"]
                 coords["terminal_id"] = ("terminal", ids[a["terminals"]].astype(str), {"long_name": "vessel id of each terminal, from the tree file"})
@@ -218,9 +268,13 @@ class RunResult(Result):
         return self._dataset
 
     @classmethod
-    def from_engine(cls, out, scenario, seed, member, arrival, version, *, pressure_mmhg=None, tree=None) -> "RunResult":
+    def from_engine(cls, out, scenario, seed, member, arrival, version, *, pressure_mmhg=None, tree=None,
+                    anatomy: dict | None = None) -> "RunResult":
         """The result of one engine run; ``pressure_mmhg`` (per step) is kept when it varies,
-        and the vessel ids of a tree file (``tree.ids``) label the terminals and blockages."""
+        and the vessel ids of a tree file (``tree.ids``) label the terminals and blockages.
+        ``anatomy`` (see :func:`territory_summaries`, with ``in_tree``, ``vessel_ids`` and the
+        network ``flow`` per step) adds the per-territory outputs: ``territories`` and the whole
+        brain's ``tissue_ml_over_threshold`` in the summary, a ``territory`` dimension in the dataset."""
         dt = scenario.dt
         longest_s = out.longest_steps * dt
         total_s = out.total_steps * dt
@@ -229,12 +283,19 @@ class RunResult(Result):
             out.entered, out.exited, out.dissolved, out.censored, seed, member, version,
         )
         steps = out.blocked_fraction.shape[0]
+        if anatomy is not None:
+            anatomy = {**anatomy, "longest_s": longest_s}
+            ter = territory_summaries(anatomy, dt, scenario.thresholds, out.censored)
+            summary["tissue_ml_over_threshold"] = {k: float(sum(t["tissue_ml_over_threshold"][k] for t in ter.values()))
+                                                   for k in summary["over_threshold"]}
+            summary["territories"] = ter
         p = None if pressure_mmhg is None else np.asarray(pressure_mmhg)[:steps]
         arrays = {
             "time": np.arange(steps) * dt, "blocked_fraction": out.blocked_fraction, "held": out.held, "in_tree": out.in_tree,
             "longest_no_flow": longest_s, "total_no_flow": total_s,
             "inlet_pressure": p if p is not None and p.shape[0] and np.any(p != p[0]) else None,
             "ids": None if tree is None else tree.ids, "terminals": None if tree is None else tree.terminals,
+            "anatomy": anatomy,
             "attrs": {**provenance(cls.title, seed, member=int(member), scenario=scenario.to_dict()), "summary": json.dumps(summary)},
         }
         return cls(None, summary, scenario, out.intervals, arrays)

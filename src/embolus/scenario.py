@@ -77,6 +77,14 @@ class Scenario:
         dissolution: "sphere" (the paper: every bubble dissolves as a sphere) or
             "deformed" (a held bubble dissolves at its aspect ratio X = Lc / r).
         m26: dissolution constant of air at aspect ratio X = 2.6, min/mm^2 ("deformed").
+    Anatomy (docs/anatomy.md):
+        anatomy: "willis" (the built-in Circle of Willis) or the path of a network file: arteries
+            with loops feeding territory trees; then levels, root_radius and tree are unused.
+        variant: a variant of "willis" (embolus.network.VARIANTS; None: "complete").
+        inlet: where the emboli enter: "aorta" (the default; shared among the inlet vessels in
+            proportion to their flow at each arrival) or the id of a vessel, such as "L_M1".
+        terminal_radius: terminal radius of the grown territory trees, mm (None: the anatomy's
+            own; the built-in one is the paper's 9.84 um). Larger values make smaller trees.
     Presets (to ``replace`` and config files): ``sizes="chung2015"``, ``gas="soluble20"``.
     """
 
@@ -115,6 +123,10 @@ class Scenario:
     up: tuple = (0.0, 0.0, 1.0)
     angles: str = "uniform"
     r_cap: float | None = None
+    anatomy: str | None = None
+    variant: str | None = None
+    inlet: str | None = None
+    terminal_radius: float | None = None
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -169,6 +181,7 @@ class Scenario:
         self._check_clinical()
         self._check_cap()
         self._check_tree()
+        self._check_anatomy()
         self._check_sizes()
 
     def _check_cap(self):
@@ -245,9 +258,44 @@ class Scenario:
             raise InvalidValue(f"angles = 'embedded': tree = {self.tree!r} has end points, and its own geometry "
                                "sets the directions; give angles = 'uniform' (the default)")
 
+    def _check_anatomy(self):
+        import os
+
+        set_ = object.__setattr__
+        if self.anatomy is None:
+            for name in ("variant", "inlet", "terminal_radius"):
+                if getattr(self, name) is not None:
+                    raise InvalidValue(f"{name} = {getattr(self, name)!r}: only used with an anatomy (anatomy = 'willis' or a network file)")
+            return
+        from . import network
+
+        if self.tree is not None:
+            raise InvalidValue(f"tree = {self.tree!r} and anatomy = {self.anatomy!r}: give one, not both")
+        if isinstance(self.anatomy, os.PathLike):
+            set_(self, "anatomy", os.fspath(self.anatomy))
+        net = network.load(self.anatomy, self.variant)
+        if self.terminal_radius is not None:
+            set_(self, "terminal_radius", check_range("terminal_radius", self.terminal_radius))
+        inlet = "aorta" if self.inlet is None else self.inlet
+        if not isinstance(inlet, str):
+            raise InvalidType(f"inlet = {inlet!r}: must be 'aorta' or the id of a vessel")
+        if inlet != "aorta":
+            net.vessel_index(inlet)
+        set_(self, "inlet", inlet)
+        if self.angles == "embedded":
+            raise InvalidValue("angles = 'embedded': not available with an anatomy; give angles = 'uniform' (the default)")
+
+    def network(self):
+        """The scenario's :class:`embolus.network.Network` (None without an anatomy)."""
+        if self.anatomy is None:
+            return None
+        from . import network
+
+        return network.load(self.anatomy, self.variant)
+
     def _check_sizes(self):
         """The derived sizes: the narrowest vessel of the symmetric tree, and the steps of a run."""
-        if self.tree is None:
+        if self.tree is None and self.anatomy is None:
             narrowest = self.narrowest_radius()
             low = RANGES["vessel_radius"].low
             if narrowest < low:
@@ -305,6 +353,10 @@ class Scenario:
 
     def narrowest_radius(self) -> float:
         """The radius of the narrowest vessel, mm."""
+        if self.anatomy is not None:
+            from .network import narrowest_mm
+
+            return narrowest_mm(self.network(), self.gamma, self.terminal_radius, self.length_ratio, self.viscosity)
         if self.tree is not None:
             from .treefile import load_cached
 
@@ -327,6 +379,8 @@ class Scenario:
         from .tree import check_bytes
 
         tree = f"a {self.levels}-level tree" if self.tree is None else f"tree {self.tree!r}"
+        if self.anatomy is not None:
+            tree = f"anatomy {self.anatomy!r}"
         what = f"{what} on {tree} ({self.n_vessels} vessels, up to {self.step_bound():.3g} steps, {self.n_emboli} emboli)"
         check_bytes(self.memory_bound(members), what if members <= 1 else f"{what} x {members} members")
 
@@ -353,6 +407,10 @@ class Scenario:
 
     @property
     def n_vessels(self) -> int:
+        if self.anatomy is not None:
+            from .network import count_vessels
+
+            return count_vessels(self.network(), self.gamma, self.terminal_radius, self.length_ratio, self.viscosity)
         if self.tree is not None:
             from .treefile import load_cached
 

@@ -39,8 +39,21 @@ def _cached_tree(levels, root_radius, gamma, length_ratio, viscosity) -> Tree:
     return symmetric_tree(levels, root_radius, gamma, length_ratio, viscosity)
 
 
+@functools.lru_cache(maxsize=2)
+def _cached_forest(anatomy, variant, gamma, length_ratio, viscosity, terminal) -> Tree:
+    from . import network
+
+    net = network.load(anatomy, variant)
+    trees = network.territory_trees(net, gamma, length_ratio, viscosity, terminal)
+    return network.forest(trees, net.length_mm[[t.vessel for t in net.territories]])
+
+
 def tree_for(scenario: Scenario) -> Tree:
-    """The scenario's tree: its tree file, or the paper's symmetric tree (cached)."""
+    """The scenario's tree: its tree file, the forest of its anatomy's territory trees under a
+    virtual root (:func:`embolus.network.forest`), or the paper's symmetric tree (cached)."""
+    if scenario.anatomy is not None:
+        return _cached_forest(scenario.anatomy, scenario.variant, scenario.gamma, scenario.length_ratio, scenario.viscosity,
+                              scenario.terminal_radius)
     if scenario.tree is not None:
         from .treefile import load_cached
 
@@ -157,6 +170,8 @@ class Simulation:
         scenario.check_resources()
         if tree is not None and not isinstance(tree, Tree):
             raise InvalidType(f"tree = {tree!r}: must be an embolus.Tree")
+        if tree is not None and scenario.anatomy is not None:
+            raise InvalidValue(f"tree and anatomy = {scenario.anatomy!r}: an anatomy builds its own trees; give one, not both")
         self.tree = tree_for(scenario) if tree is None else tree
         prep = Prepared(scenario, self.tree, self.seed, self.member, shower=bool(shower))
         self._prep = prep
@@ -186,6 +201,15 @@ class Simulation:
         self._p_mmhg = prep.pressure_mmhg(0, cap)
         self._p_pa = mmhg_to_pa(self._p_mmhg)
         self._now = 0.0
+        self._net = None
+        net = scenario.network()
+        n_t = 0 if net is None else len(net.territories)
+        self._forest = engine.Forest(np.arange(1, n_t + 1, dtype=np.int64), np.zeros(n_t), np.zeros(n_t), np.zeros((cap, n_t)),
+                                     np.zeros((cap, n_t), dtype=np.int32), np.zeros((cap, n_t), dtype=np.int32))
+        if net is not None:
+            from .netrun import NetworkRun
+
+            self._net = NetworkRun(self, net)
 
     # the clock and the counts
     @property
@@ -245,7 +269,7 @@ class Simulation:
             np.insert(old.arrival, at, arrival), np.insert(old.a0, at, a0), np.insert(old.life, at, lifetime(a0, self._prep.m_si)),
             np.insert(old.a, at, 0.0), np.insert(old.a2, at, a0 * a0), np.insert(old.pos, at, -1),
             np.insert(old.status, at, engine.WAITING), np.insert(old.dp_cache, at, 0.0), np.insert(old.dp_version, at, -1),
-            np.concatenate((old.active, np.zeros(times.shape[0], dtype=old.active.dtype))),
+            np.concatenate((old.active, np.zeros(times.shape[0], dtype=old.active.dtype))), np.insert(old.entry, at, 0),
         )
         return self
 
@@ -276,23 +300,34 @@ class Simulation:
         self._now = max(self._now, self.steps * self.scenario.dt)
         return self
 
+    CHUNK = CHUNK
+
     def _run(self, target: int, progress) -> None:
+        if self._net is not None:
+            self._net.run(target, progress)
+            return
         c = self._c
         while c[engine.K] < target and not self.idle:
             k_stop = min(target, int(c[engine.K]) + CHUNK)
             self._reserve(k_stop)
-            code = engine.advance(self._tree, self._flow, self._emb, self._prep.params, self._rec, self._scratch,
-                                  self._paths, self._pst, self._p_pa, self._uniforms.values, c, k_stop)
+            code = self._engine(k_stop)
             if code == engine.FINISHED:
                 return
-            if code == engine.NEED_UNIFORMS:
-                self._uniforms.refill(int(c[engine.U_POS]), 4 * self._paths.depth1)
-                c[engine.U_POS] = 0
-            elif code == engine.NEED_INTERVALS:
-                iv = self._rec.iv
-                self._rec = self._rec._replace(iv=np.concatenate((iv, np.zeros_like(iv))))
-            elif progress is not None:
+            if code == engine.STOPPED and progress is not None:
                 progress(int(c[engine.K]), target)
+
+    def _engine(self, k_stop: int) -> int:
+        """Run the engine towards ``k_stop``, refilling a buffer it ran out of; its return code."""
+        c = self._c
+        code = engine.advance(self._tree, self._flow, self._emb, self._prep.params, self._rec, self._scratch,
+                              self._paths, self._pst, self._p_pa, self._uniforms.values, c, k_stop, self._forest)
+        if code == engine.NEED_UNIFORMS:
+            self._uniforms.refill(int(c[engine.U_POS]), 4 * self._paths.depth1)
+            c[engine.U_POS] = 0
+        elif code == engine.NEED_INTERVALS:
+            iv = self._rec.iv
+            self._rec = self._rec._replace(iv=np.concatenate((iv, np.zeros_like(iv))))
+        return code
 
     def _reserve(self, steps: int) -> None:
         """Room to record ``steps`` steps, with their inlet pressures."""
@@ -308,6 +343,10 @@ class Simulation:
             r = self._rec
             self._rec = r._replace(**{name: np.concatenate((getattr(r, name), np.zeros(grow, dtype=getattr(r, name).dtype)))
                                       for name in ("blocked_fraction", "held", "in_tree")})
+            f = self._forest
+            self._forest = f._replace(**{name: np.concatenate((getattr(f, name), np.zeros((grow, f.roots.shape[0]),
+                                                                                           dtype=getattr(f, name).dtype)))
+                                         for name in ("fraction", "held", "in_tree")})
 
     def fork(self) -> "Simulation":
         """An independent copy of the run in its current state (the tree and scenario are shared)."""
@@ -341,8 +380,25 @@ class Simulation:
             r.blocked_fraction[:steps].copy(), r.held[:steps].copy(), r.in_tree[:steps].copy(), longest, total,
             int(c[engine.ENTERED]), int(c[engine.EXITED_N]), int(c[engine.DISSOLVED_N]), censored, iv,
         )
+        anatomy = None if self._net is None else self._anatomy(steps)
         return RunResult.from_engine(out, self.scenario, self.seed, self.member, e.arrival.copy(), __version__,
-                                     pressure_mmhg=self._p_mmhg[:steps], tree=t)
+                                     pressure_mmhg=self._p_mmhg[:steps], tree=None if self._net is not None else t,
+                                     anatomy=anatomy)
+
+    def _anatomy(self, steps: int) -> dict:
+        """The per-territory records of a run on an anatomy (for :meth:`RunResult.from_engine`)."""
+        net, f, e = self._net.net, self._forest, self._emb
+        n_in = int(self._c[engine.NEXT])
+        entry, status, arrival = e.entry[:n_in], e.status[:n_in], e.arrival[:n_in]
+        roots = f.roots
+        return {
+            "names": net.territory_names, "tissue_ml": [t.tissue_ml for t in net.territories],
+            "counts": self.tree.n_terminals_below[roots], "fraction": f.fraction[:steps].copy(), "held": f.held[:steps].copy(),
+            "in_tree": f.in_tree[:steps].copy(), "arrivals": [arrival[entry == r] for r in roots],
+            "exited": [int(np.count_nonzero((entry == r) & (status == engine.EXITED))) for r in roots],
+            "dissolved": [int(np.count_nonzero((entry == r) & (status == engine.DISSOLVED))) for r in roots],
+            "vessel_ids": list(net.vessel_ids), "flow": self._net.flows(steps)[0],
+        }
 
     def __repr__(self) -> str:
         return (f"<Simulation seed={self.seed} member={self.member} now={self.now_s:g} s steps={self.steps} "
@@ -354,6 +410,7 @@ def _emboli(arrival, a0, life) -> engine.Emboli:
     return engine.Emboli(
         np.ascontiguousarray(arrival, dtype=np.int64), a0, life, np.zeros(m), a0 * a0, np.full(m, -1, dtype=np.int64),
         np.zeros(m, dtype=np.int8), np.zeros(m), np.full(m, -1, dtype=np.int64), np.zeros(m, dtype=np.int64),
+        np.zeros(m, dtype=np.int64),
     )
 
 

@@ -1,0 +1,634 @@
+"""Arteries with loops feeding territory trees: the network file, the built-in Circle of Willis, and
+the exact Poiseuille solve of the network (docs/anatomy.md).
+
+A :class:`Network` lists vessels between named nodes. Inlet nodes carry a pressure; every other
+node conserves flow. A territory hangs on an *outlet vessel*: that vessel is the root of the
+territory's tree (a symmetric tree grown from the vessel's radius down to a terminal radius, a
+generated asymmetric tree, or a tree file), so the engine sees each territory as one tree whose
+root conductance stands for it in the network. :func:`solve` finds the node pressures exactly,
+loops included, with a dense solve (the network is small), and :func:`forest` joins the trees
+under one virtual root so that the engine runs them all at once.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .presets import BLOOD_VISCOSITY, LENGTH_RATIO, MURRAY_GAMMA
+from .tree import Tree, poiseuille_resistance, symmetric_tree
+from .units import MM, mmhg_to_pa
+from .validation import RANGES, InvalidType, InvalidValue, check_range, check_real
+
+#: the built-in anatomies (``--anatomy willis``) and their variants
+BUILTIN = ("willis",)
+VARIANTS = ("complete", "no-acoa", "no-pcoa-left", "no-pcoa-right", "no-pcoa-both", "fetal-pca-left", "no-a1-left")
+#: terminal radius of the built-in territory trees, mm: the paper's end arterioles (MODEL.md section 1)
+WILLIS_TERMINAL_MM = 0.5 * 2.0 ** (-17 / 3)
+KINDS = ("symmetric", "asymmetric", "file")
+
+
+class Territory(NamedTuple):
+    """A territory: its ``name``, the outlet vessel that roots its tree, its tissue volume (mL) and tree."""
+
+    name: str
+    vessel: int  # index of its outlet vessel
+    tissue_ml: float
+    kind: str  # one of KINDS
+    terminal_radius_mm: float | None  # symmetric: levels follow from it (or from ``levels``)
+    levels: int | None
+    ratio: float | None  # asymmetric
+    spread: float
+    path: str | None  # file
+
+
+@dataclass(frozen=True, eq=False)
+class Network:
+    """Vessels between named nodes, inlets with pressures, and territories on outlet vessels.
+
+    ``source`` names where it came from ("willis/complete" or a file path). Node and vessel
+    indices follow the file's order. ``inlet_mmhg[i]`` is a fixed pressure of inlet ``i``
+    (None: the scenario's pressure, trace or pulse), ``inlet_trace[i]`` a trace file.
+    """
+
+    source: str
+    nodes: tuple
+    vessel_ids: tuple
+    frm: np.ndarray
+    to: np.ndarray
+    radius_mm: np.ndarray
+    length_mm: np.ndarray
+    inlets: np.ndarray  # node index of each inlet
+    inlet_mmhg: tuple
+    inlet_trace: tuple
+    territories: tuple
+
+    @property
+    def n_vessels(self) -> int:
+        return len(self.vessel_ids)
+
+    @property
+    def outlet(self) -> np.ndarray:
+        """Territory index of each vessel, -1 for a vessel of the network itself."""
+        out = np.full(self.n_vessels, -1, dtype=np.int64)
+        for t, ter in enumerate(self.territories):
+            out[ter.vessel] = t
+        return out
+
+    @property
+    def territory_names(self) -> list[str]:
+        return [t.name for t in self.territories]
+
+    def vessel_index(self, name: str) -> int:
+        """Index of the vessel ``name``; raises InvalidValue naming the vessels otherwise."""
+        if name not in self.vessel_ids:
+            raise InvalidValue(f"inlet = {name!r}: no such vessel in the anatomy {self.source!r}; "
+                               f"its vessels are {', '.join(self.vessel_ids)} (or 'aorta')")
+        return self.vessel_ids.index(name)
+
+    def inlet_vessels(self) -> np.ndarray:
+        """The vessels that touch an inlet node."""
+        at = np.isin(self.frm, self.inlets) | np.isin(self.to, self.inlets)
+        return np.flatnonzero(at)
+
+
+class _Rows:
+    """Errors that name the file and the row (counted from 1, as in tree files)."""
+
+    def __init__(self, where: str):
+        self.where = where
+
+    def fail(self, what: str, row: int | None = None, section: str = "vessels"):
+        at = f", {section} row {row + 1}" if row is not None else ""
+        raise InvalidValue(f"{self.where}{at}: {what}")
+
+
+def _number(rows, value, name, key, row, section="vessels"):
+    try:
+        return check_real(name, value, RANGES[key].low, RANGES[key].high, strict_low=RANGES[key].strict)
+    except (InvalidValue, InvalidType) as exc:
+        rows.fail(str(exc), row, section)
+
+
+def _text(rows, entry, key, row, section):
+    value = entry.get(key)
+    if not isinstance(value, str) or not value.strip():
+        rows.fail(f"{key} = {value!r}: must be a name (text)", row, section)
+    return value.strip()
+
+
+def parse(data, source: str, base_dir: str = ".") -> Network:
+    """Build and check a :class:`Network` from the decoded JSON of a network file (docs/anatomy.md).
+
+    Parameters
+    ----------
+    data : dict
+        ``{"inlets": {node: {...}}, "vessels": [...], "territories": [...]}``.
+    source : str
+        Where it came from, for messages.
+    base_dir : str
+        Folder that relative tree-file and trace paths are taken from.
+
+    Returns
+    -------
+    Network
+
+    Raises
+    ------
+    InvalidValue
+        Naming the row (``vessels row 3``) and what is wrong with it.
+
+    Examples
+    --------
+    >>> net = parse({"inlets": {"in": {}}, "vessels": [{"id": "A", "from": "in", "to": "t",
+    ...     "radius_mm": 0.5, "length_mm": 5}], "territories": [{"name": "T", "vessel": "A",
+    ...     "tissue_ml": 10, "levels": 3}]}, "example")
+    >>> net.vessel_ids, net.territory_names
+    (('A',), ['T'])
+    """
+    rows = _Rows(f"anatomy = {source!r}")
+    if not isinstance(data, dict):
+        rows.fail("must be a JSON object with 'inlets', 'vessels' and 'territories'")
+    unknown = set(data) - {"inlets", "vessels", "territories", "comment"}
+    if unknown:
+        rows.fail(f"unknown sections {', '.join(sorted(unknown))}; expected 'inlets', 'vessels', 'territories'")
+    vessels, inlets, territories = data.get("vessels"), data.get("inlets"), data.get("territories")
+    if not isinstance(vessels, list) or not vessels:
+        rows.fail("'vessels' must be a list of at least one vessel")
+    if not isinstance(inlets, dict) or not inlets:
+        rows.fail("'inlets' must be an object naming at least one inlet node")
+    if not isinstance(territories, list) or not territories:
+        rows.fail("'territories' must be a list of at least one territory")
+    nodes: dict[str, int] = {}
+    ids, frm, to, radius, length = [], [], [], [], []
+    for i, v in enumerate(vessels):
+        if not isinstance(v, dict):
+            rows.fail("must be an object with id, from, to, radius_mm, length_mm", i)
+        extra = set(v) - {"id", "from", "to", "radius_mm", "length_mm"}
+        if extra:
+            rows.fail(f"unknown keys {', '.join(sorted(extra))}; expected id, from, to, radius_mm, length_mm", i)
+        vid = _text(rows, v, "id", i, "vessels")
+        if vid in ids:
+            rows.fail(f"id = {vid!r} repeats vessels row {ids.index(vid) + 1}", i)
+        a, b = _text(rows, v, "from", i, "vessels"), _text(rows, v, "to", i, "vessels")
+        if a == b:
+            rows.fail(f"from = to = {a!r}: a vessel must join two different nodes", i)
+        ids.append(vid)
+        frm.append(nodes.setdefault(a, len(nodes)))
+        to.append(nodes.setdefault(b, len(nodes)))
+        radius.append(_number(rows, v.get("radius_mm"), "radius_mm", "vessel_radius", i))
+        length.append(_number(rows, v.get("length_mm"), "length_mm", "vessel_length", i))
+    names = tuple(nodes)
+    frm_a, to_a = np.array(frm, dtype=np.int64), np.array(to, dtype=np.int64)
+    inlet_idx, inlet_mmhg, inlet_trace = [], [], []
+    for j, (node, spec) in enumerate(inlets.items()):
+        if node not in nodes:
+            rows.fail(f"inlet {node!r}: no vessel starts or ends there", j, "inlets")
+        spec = {} if spec is None else spec
+        if not isinstance(spec, dict) or set(spec) - {"pressure_mmhg", "pressure_trace"} or len(spec) > 1:
+            rows.fail(f"inlet {node!r}: give {{}} (the run's pressure), {{\"pressure_mmhg\": P}} or {{\"pressure_trace\": FILE}}",
+                      j, "inlets")
+        p = spec.get("pressure_mmhg")
+        inlet_mmhg.append(None if p is None else _number(rows, p, "pressure_mmhg", "pressure", j, "inlets"))
+        trace = spec.get("pressure_trace")
+        if trace is not None:
+            trace = os.path.join(base_dir, trace) if isinstance(trace, str) else trace
+            if not isinstance(trace, str) or not os.path.isfile(trace):
+                rows.fail(f"inlet {node!r}: pressure_trace = {spec.get('pressure_trace')!r}: no such file", j, "inlets")
+        inlet_trace.append(trace)
+        inlet_idx.append(nodes[node])
+    degree = np.bincount(np.concatenate((frm_a, to_a)), minlength=len(names))
+    ters, used = [], {}
+    for j, t in enumerate(territories):
+        if not isinstance(t, dict):
+            rows.fail("must be an object with name, vessel, tissue_ml and a tree", j, "territories")
+        extra = set(t) - {"name", "vessel", "tissue_ml", "terminal_radius_mm", "levels", "asymmetric", "tree"}
+        if extra:
+            rows.fail(f"unknown keys {', '.join(sorted(extra))}", j, "territories")
+        name = _text(rows, t, "name", j, "territories")
+        vessel = _text(rows, t, "vessel", j, "territories")
+        if vessel not in ids:
+            rows.fail(f"vessel = {vessel!r}: no such vessel", j, "territories")
+        v = ids.index(vessel)
+        if vessel in used:
+            rows.fail(f"vessel = {vessel!r} already roots territory {used[vessel]!r}", j, "territories")
+        if name in [x.name for x in ters]:
+            rows.fail(f"name = {name!r} repeats", j, "territories")
+        if degree[to_a[v]] != 1 or to_a[v] in inlet_idx:
+            rows.fail(f"vessel = {vessel!r}: its 'to' node {names[to_a[v]]!r} must be its territory's alone "
+                      "(no other vessel may touch it, and it is no inlet)", j, "territories")
+        used[vessel] = name
+        tissue = _number(rows, t.get("tissue_ml"), "tissue_ml", "tissue_ml", j, "territories")
+        given = [k for k in ("terminal_radius_mm", "levels", "asymmetric", "tree") if k in t]
+        if len(given) != 1:
+            rows.fail("give one of terminal_radius_mm, levels (a symmetric tree), asymmetric (a generated tree) "
+                      "or tree (a tree file)", j, "territories")
+        kind, term, levels, ratio, spread, path = "symmetric", None, None, None, 0.0, None
+        if "terminal_radius_mm" in t:
+            term = _number(rows, t["terminal_radius_mm"], "terminal_radius_mm", "vessel_radius", j, "territories")
+            if not term < radius[v]:
+                rows.fail(f"terminal_radius_mm = {term:g}: must be below the radius of {vessel!r}, {radius[v]:g} mm",
+                          j, "territories")
+        elif "levels" in t:
+            try:
+                levels = check_range("levels", t["levels"])
+            except (InvalidValue, InvalidType) as exc:
+                rows.fail(str(exc), j, "territories")
+        elif "asymmetric" in t:
+            kind = "asymmetric"
+            spec = t["asymmetric"]
+            if not isinstance(spec, dict) or set(spec) - {"ratio", "spread", "terminal_radius_mm"}:
+                rows.fail("asymmetric: must be {\"ratio\": r, \"spread\": s, \"terminal_radius_mm\": x}", j, "territories")
+            ratio = _number(rows, spec.get("ratio", 0.8), "ratio", "ratio", j, "territories")
+            spread = _number(rows, spec.get("spread", 0.0), "spread", "spread", j, "territories")
+            term = _number(rows, spec.get("terminal_radius_mm", WILLIS_TERMINAL_MM), "terminal_radius_mm", "vessel_radius",
+                           j, "territories")
+        else:
+            kind = "file"
+            path = t["tree"]
+            if not isinstance(path, str) or not os.path.isfile(os.path.join(base_dir, path)):
+                rows.fail(f"tree = {path!r}: no such file", j, "territories")
+            path = os.path.join(base_dir, path)
+        ters.append(Territory(name, v, tissue, kind, term, levels, ratio, spread, path))
+    if len(set(inlet_idx)) != len(inlet_idx):
+        rows.fail("an inlet node is named twice", None)
+    return Network(source, names, tuple(ids), frm_a, to_a, np.array(radius), np.array(length),
+                   np.array(inlet_idx, dtype=np.int64), tuple(inlet_mmhg), tuple(inlet_trace), tuple(ters))
+
+
+@functools.lru_cache(maxsize=8)
+def _read(path: str, stamp) -> Network:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InvalidValue(f"anatomy = {path!r}: cannot be read ({exc.__class__.__name__})") from None
+    except json.JSONDecodeError as exc:
+        raise InvalidValue(f"anatomy = {path!r}, line {exc.lineno}: not JSON ({exc.msg})") from None
+    return parse(data, path, os.path.dirname(os.path.abspath(path)))
+
+
+def load(anatomy: str, variant: str | None = None) -> Network:
+    """The network of ``anatomy``: a built-in name (``"willis"``, with a ``variant``) or a JSON file.
+
+    Parameters
+    ----------
+    anatomy : str
+        ``"willis"`` or the path of a network file (docs/anatomy.md).
+    variant : str or None
+        One of :data:`VARIANTS` for ``"willis"`` (None: ``"complete"``); not allowed with a file.
+
+    Returns
+    -------
+    Network
+
+    Raises
+    ------
+    InvalidValue
+        For an unknown anatomy or variant, or a bad network file (naming the row).
+
+    Examples
+    --------
+    >>> net = load("willis", "no-acoa")
+    >>> "ACoA" in net.vessel_ids, len(net.territories)
+    (False, 6)
+    """
+    if not isinstance(anatomy, (str, os.PathLike)):
+        raise InvalidType(f"anatomy = {anatomy!r}: must be 'willis' or the path of a network file")
+    anatomy = os.fspath(anatomy)
+    if anatomy in BUILTIN:
+        variant = "complete" if variant is None else variant
+        if variant not in VARIANTS:
+            raise InvalidValue(f"variant = {variant!r}: must be one of {', '.join(map(repr, VARIANTS))}")
+        return willis(variant)
+    if variant is not None:
+        raise InvalidValue(f"variant = {variant!r}: variants belong to the built-in anatomy 'willis', not to a file")
+    if not os.path.isfile(anatomy):
+        raise InvalidValue(f"anatomy = {anatomy!r}: neither a built-in anatomy ({', '.join(BUILTIN)}) nor a file")
+    st = os.stat(anatomy)
+    return _read(os.path.abspath(anatomy), (st.st_mtime_ns, st.st_size))
+
+
+# The 33-artery model of Alastruey et al. 2007 (J Biomech 40:1794), as openBF ships it (test/CoW/CoW.yml):
+# (id, from, to, radius mm, length mm); docs/anatomy.md cites each number.
+_WILLIS = [
+    ("L_ICA", "L_ICA_in", "L_ICA_PCoA", 2.0, 177.0),
+    ("R_ICA", "R_ICA_in", "R_ICA_PCoA", 2.0, 177.0),
+    ("L_VA", "L_VA_in", "BA_base", 1.36, 148.0),
+    ("R_VA", "R_VA_in", "BA_base", 1.36, 148.0),
+    ("BA", "BA_base", "BA_top", 1.62, 29.0),
+    ("L_ICA_II", "L_ICA_PCoA", "L_ICA_T", 2.0, 5.0),
+    ("R_ICA_II", "R_ICA_PCoA", "R_ICA_T", 2.0, 5.0),
+    ("L_PCoA", "L_P1P2", "L_ICA_PCoA", 0.73, 15.0),
+    ("R_PCoA", "R_P1P2", "R_ICA_PCoA", 0.73, 15.0),
+    ("L_M1", "L_ICA_T", "L_MCA", 1.43, 119.0),
+    ("R_M1", "R_ICA_T", "R_MCA", 1.43, 119.0),
+    ("L_A1", "L_ICA_T", "L_A1A2", 1.17, 12.0),
+    ("R_A1", "R_ICA_T", "R_A1A2", 1.17, 12.0),
+    ("L_P1", "BA_top", "L_P1P2", 1.07, 5.0),
+    ("R_P1", "BA_top", "R_P1P2", 1.07, 5.0),
+    ("L_A2", "L_A1A2", "L_ACA", 1.2, 103.0),
+    ("R_A2", "R_A1A2", "R_ACA", 1.2, 103.0),
+    ("ACoA", "L_A1A2", "R_A1A2", 0.74, 3.0),
+    ("L_P2", "L_P1P2", "L_PCA", 1.05, 86.0),
+    ("R_P2", "R_P1P2", "R_PCA", 1.05, 86.0),
+]
+# Tissue volumes (mL): Zarrinkoob et al. 2015 (J Cereb Blood Flow Metab 35:648) measured each side's share of
+# the total cerebral blood flow of 717 mL/min (MCA 21%, ACA 12%, PCA 8%) and a mean perfusion of 55 to 61
+# mL/min/100 mL; at 58 mL/min/100 mL throughout, the share times 717 / 0.58 mL (docs/anatomy.md).
+_TISSUE_ML = {"MCA": 0.21 * 717 / 0.58, "ACA": 0.12 * 717 / 0.58, "PCA": 0.08 * 717 / 0.58}
+_OUTLETS = {"MCA": "M1", "ACA": "A2", "PCA": "P2"}
+_REMOVED = {"no-acoa": ("ACoA",), "no-pcoa-left": ("L_PCoA",), "no-pcoa-right": ("R_PCoA",),
+            "no-pcoa-both": ("L_PCoA", "R_PCoA"), "fetal-pca-left": ("L_P1",), "no-a1-left": ("L_A1",)}
+
+
+@functools.lru_cache(maxsize=len(VARIANTS))
+def willis(variant: str = "complete") -> Network:
+    """The built-in Circle of Willis: 4 inlets, 20 vessels, six territories (docs/anatomy.md).
+
+    Parameters
+    ----------
+    variant : str
+        One of :data:`VARIANTS`. A missing segment is left out; in ``fetal-pca-left`` the left
+        PCoA takes the radius of the P1 it replaces.
+
+    Returns
+    -------
+    Network
+
+    Examples
+    --------
+    >>> willis().territory_names
+    ['L_ACA', 'R_ACA', 'L_MCA', 'R_MCA', 'L_PCA', 'R_PCA']
+    """
+    removed = _REMOVED.get(variant, ())
+    vessels = []
+    for vid, a, b, r, length in _WILLIS:
+        if vid in removed:
+            continue
+        if variant == "fetal-pca-left" and vid == "L_PCoA":
+            r = 1.07
+        vessels.append({"id": vid, "from": a, "to": b, "radius_mm": r, "length_mm": length})
+    territories = [{"name": f"{side}_{t}", "vessel": f"{side}_{_OUTLETS[t]}", "tissue_ml": round(_TISSUE_ML[t], 1),
+                    "terminal_radius_mm": WILLIS_TERMINAL_MM} for t in ("ACA", "MCA", "PCA") for side in ("L", "R")]
+    inlets = {"L_ICA_in": {}, "R_ICA_in": {}, "L_VA_in": {}, "R_VA_in": {}}
+    return parse({"inlets": inlets, "vessels": vessels, "territories": territories}, f"willis/{variant}")
+
+
+# ---- trees ---------------------------------------------------------------------------------------------------
+
+def symmetric_levels(root_radius_mm: float, terminal_radius_mm: float, gamma: float = MURRAY_GAMMA) -> int:
+    """Levels of the symmetric tree from ``root_radius_mm`` whose terminals come nearest (in log) to
+    ``terminal_radius_mm``: 1 + round(gamma log2(r_0 / r_t)), at least 1.
+
+    Examples
+    --------
+    >>> symmetric_levels(0.5, 0.00984)
+    18
+    """
+    return max(1, 1 + int(round(gamma * math.log2(root_radius_mm / terminal_radius_mm))))
+
+
+def _levels(ter: Territory, radius_mm: float, gamma: float, terminal_mm: float | None) -> int:
+    return ter.levels if ter.levels is not None else symmetric_levels(radius_mm, terminal_mm or ter.terminal_radius_mm, gamma)
+
+
+def _sizes(net: Network, gamma, length_ratio, viscosity, terminal_mm):
+    """(vessels, narrowest radius in mm) of each territory tree; symmetric ones without building them."""
+    out = []
+    for ter in net.territories:
+        r = float(net.radius_mm[ter.vessel])
+        if ter.kind == "symmetric":
+            levels = _levels(ter, r, gamma, terminal_mm)
+            out.append((2**levels - 1, r * 2.0 ** (-(levels - 1) / gamma)))
+        else:
+            tree = _territory_tree(ter, r, float(net.length_mm[ter.vessel]), gamma, length_ratio, viscosity, terminal_mm)
+            out.append((tree.n_vessels, float(tree.radius.min()) / MM))
+    return out
+
+
+def count_vessels(net: Network, gamma: float = MURRAY_GAMMA, terminal_mm: float | None = None,
+                  length_ratio: float = LENGTH_RATIO, viscosity: float = BLOOD_VISCOSITY) -> int:
+    """Vessels of the forest of ``net``'s territory trees, its virtual root included.
+
+    Examples
+    --------
+    >>> count_vessels(willis(), terminal_mm=0.3)
+    379
+    """
+    return 1 + sum(n for n, _ in _sizes(net, gamma, length_ratio, viscosity, terminal_mm))
+
+
+def narrowest_mm(net: Network, gamma: float = MURRAY_GAMMA, terminal_mm: float | None = None,
+                 length_ratio: float = LENGTH_RATIO, viscosity: float = BLOOD_VISCOSITY) -> float:
+    """The narrowest vessel of the territory trees, mm.
+
+    Examples
+    --------
+    >>> round(narrowest_mm(willis()) * 1000, 2)
+    8.94
+    """
+    return min(r for _, r in _sizes(net, gamma, length_ratio, viscosity, terminal_mm))
+
+
+@functools.lru_cache(maxsize=16)
+def _territory_tree(ter: Territory, radius_mm: float, length_mm: float, gamma: float, length_ratio: float,
+                    viscosity: float, terminal_mm: float | None) -> Tree:
+    if ter.kind == "file":
+        from .treefile import load_cached
+
+        tree = load_cached(ter.path, viscosity)
+    elif ter.kind == "asymmetric":
+        from .treegen import asymmetric_tree
+
+        tree = asymmetric_tree(ter.ratio, spread=ter.spread, root_radius_mm=radius_mm,
+                               terminal_radius_mm=terminal_mm or ter.terminal_radius_mm, length_ratio=length_ratio,
+                               viscosity=viscosity)
+    else:
+        tree = symmetric_tree(_levels(ter, radius_mm, gamma, terminal_mm), radius_mm, gamma, length_ratio, viscosity)
+    return tree
+
+
+def territory_trees(net: Network, gamma: float = MURRAY_GAMMA, length_ratio: float = LENGTH_RATIO,
+                    viscosity: float = BLOOD_VISCOSITY, terminal_mm: float | None = None) -> list[Tree]:
+    """Each territory's tree; its root is the outlet vessel (radius and length from the network row).
+
+    ``terminal_mm`` replaces the terminal radius of every grown tree (smaller trees for tests).
+    A tree file's root must have the outlet vessel's radius and length.
+
+    Examples
+    --------
+    >>> [t.n_vessels for t in territory_trees(willis(), terminal_mm=0.3)][:2]
+    [63, 63]
+    """
+    out = []
+    for ter in net.territories:
+        r, length = float(net.radius_mm[ter.vessel]), float(net.length_mm[ter.vessel])
+        tree = _territory_tree(ter, r, length, gamma, length_ratio, viscosity, terminal_mm)
+        if tree.max_depth > 64:
+            raise InvalidValue(f"anatomy = {net.source!r}: territory {ter.name!r} has a tree {tree.max_depth + 1} levels deep; "
+                               "territory trees may be at most 65 levels deep")
+        if ter.kind == "file":
+            want = np.array([r, length]) * MM
+            have = np.array([tree.radius[0], tree.length[0]])
+            if not np.allclose(have, want, rtol=1e-9, atol=0.0):
+                raise InvalidValue(f"anatomy = {net.source!r}: territory {ter.name!r}: the root of tree {ter.path!r} has radius "
+                                   f"{have[0] / MM:g} mm and length {have[1] / MM:g} mm; its vessel "
+                                   f"{net.vessel_ids[ter.vessel]!r} has {r:g} and {length:g} mm: make them agree")
+        out.append(tree)
+    return out
+
+
+def forest(trees: list[Tree], lengths_mm) -> Tree:
+    """The trees under one virtual root (vessel 0), each root's length set to ``lengths_mm``.
+
+    The forest is one :class:`~embolus.tree.Tree` in breadth-first order: vessels 1 .. T are
+    the territory roots, in order, and each territory's terminals are contiguous in tree order.
+    The virtual root carries no flow: the engine starts every path at the territory roots.
+
+    Examples
+    --------
+    >>> f = forest([symmetric_tree(2), symmetric_tree(3)], [5.0, 5.0])
+    >>> f.n_vessels, f.n_terminals, list(f.children(0))
+    (11, 6, [1, 2])
+    """
+    sizes = [t.n_vessels for t in trees]
+    base = np.concatenate(([1], 1 + np.cumsum(sizes)[:-1]))
+    parent = np.concatenate([[-1]] + [np.where(t.parent >= 0, t.parent + b, 0) for t, b in zip(trees, base)])
+    radius = np.concatenate([[max(float(t.radius[0]) for t in trees)]] + [t.radius for t in trees])
+    length = np.concatenate([[radius[0]]] + [t.length for t in trees])
+    length[base] = np.asarray(lengths_mm, dtype=float) * MM
+    viscosity = trees[0].viscosity
+    return Tree.from_parents(parent, radius, length, viscosity)
+
+
+# ---- the exact solve ---------------------------------------------------------------------------------------
+
+class Solution(NamedTuple):
+    """Node pressures (Pa), signed vessel flows (m^3/s, from -> to), and each territory's ``z``: the
+    network's resistance seen at its root's upstream node (Pa s/m^3; 0 at an inlet or a still node)."""
+
+    pressure: np.ndarray
+    flow: np.ndarray
+    z: np.ndarray
+
+
+def conductances(net: Network, viscosity: float = BLOOD_VISCOSITY) -> np.ndarray:
+    """1/R of every vessel (m^3/(Pa s)), Poiseuille with ``viscosity``."""
+    return 1.0 / poiseuille_resistance(net.radius_mm * MM, net.length_mm * MM, viscosity)
+
+
+def solve(net: Network, g_vessel: np.ndarray, g_tree: np.ndarray, p_inlet: np.ndarray, p_cap: float) -> Solution:
+    """Kirchhoff's law at every node of the network, solved exactly (loops included).
+
+    Parameters
+    ----------
+    net : Network
+    g_vessel : ndarray
+        Conductance of each network vessel, m^3/(Pa s); 0 for a blocked one (outlet entries unused).
+    g_tree : ndarray
+        Conductance of each territory's whole tree, its root included, m^3/(Pa s) (0: blocked).
+    p_inlet : ndarray
+        Pressure of each inlet, Pa.
+    p_cap : float
+        Capillary pressure, Pa: every tree drains into it.
+
+    Returns
+    -------
+    Solution
+        A node joined to no inlet by open vessels carries no flow: it stands at ``p_cap`` when
+        a tree drains it, and at ``p_cap`` too when nothing does (the blood there stands still).
+
+    Examples
+    --------
+    >>> net = willis()
+    >>> g = conductances(net)
+    >>> s = solve(net, g, np.full(6, 1e-9), np.full(4, 13332.2), 0.0)
+    >>> bool(abs(s.flow[net.vessel_ids.index("ACoA")]) < 1e-15)
+    True
+    """
+    n = len(net.nodes)
+    outlet = net.outlet
+    inner = np.flatnonzero(outlet < 0)
+    fixed = np.zeros(n, dtype=bool)
+    fixed[net.inlets] = True
+    x_fixed = np.zeros(n)
+    x_fixed[net.inlets] = np.asarray(p_inlet, dtype=float) - p_cap
+    tree_node = np.array([net.frm[t.vessel] for t in net.territories], dtype=np.int64)
+    g = np.where(outlet < 0, g_vessel, 0.0)
+    ground = np.bincount(tree_node, weights=g_tree, minlength=n)
+    # which nodes feel an inlet through open vessels
+    a, b = net.frm[inner], net.to[inner]
+    open_ = g[inner] > 0.0
+    reach = fixed.copy()
+    while True:
+        more = reach.copy()
+        more[b[open_ & reach[a]]] = True
+        more[a[open_ & reach[b]]] = True
+        if np.array_equal(more, reach):
+            break
+        reach = more
+    unknown = np.flatnonzero(reach & ~fixed)
+    x = x_fixed.copy()
+    z = np.zeros(len(net.territories))
+    if unknown.shape[0]:
+        pos = np.full(n, -1, dtype=np.int64)
+        pos[unknown] = np.arange(unknown.shape[0])
+        m = unknown.shape[0]
+        A = np.zeros((m, m))
+        rhs = np.zeros(m)
+        A[np.arange(m), np.arange(m)] = ground[unknown]
+        for va, vb, gv in zip(a, b, g[inner]):
+            if gv <= 0.0:
+                continue
+            for p, q in ((va, vb), (vb, va)):
+                if pos[p] >= 0:
+                    A[pos[p], pos[p]] += gv
+                    if pos[q] >= 0:
+                        A[pos[p], pos[q]] -= gv
+                    else:
+                        rhs[pos[p]] += gv * x_fixed[q]
+        t_pos = pos[tree_node]
+        cols = np.unique(t_pos[t_pos >= 0])
+        e = np.zeros((m, cols.shape[0]))
+        e[cols, np.arange(cols.shape[0])] = 1.0
+        sol = np.linalg.solve(A, np.column_stack((rhs, e)))
+        x[unknown] = sol[:, 0]
+        zi = sol[cols, 1 + np.arange(cols.shape[0])]
+        for t, p in enumerate(t_pos):
+            if p >= 0:
+                z[t] = zi[np.searchsorted(cols, p)]
+    p = x + p_cap
+    p[~reach] = p_cap
+    p[net.inlets] = p_inlet  # exactly as given
+    flow = np.where(outlet < 0, g * (p[net.frm] - p[net.to]), 0.0)
+    for t, ter in enumerate(net.territories):
+        flow[ter.vessel] = g_tree[t] * (p[tree_node[t]] - p_cap)
+    return Solution(p, flow, z)
+
+
+def inlet_pressures(net: Network, scenario, n_steps: int, start: int = 0) -> np.ndarray:
+    """Pressure (mmHg) of each inlet at steps ``start`` .. n_steps - 1, shape (steps, inlets):
+    the scenario's (value, trace or pulse), or the inlet's own value or trace from the file."""
+    from .inputs import inlet_pressure
+
+    own = inlet_pressure(scenario, n_steps, start)
+    cols = []
+    for p, trace in zip(net.inlet_mmhg, net.inlet_trace):
+        if trace is not None:
+            cols.append(inlet_pressure(scenario.replace(pressure_trace=trace, pulse_amplitude=0.0), n_steps, start))
+        elif p is not None:
+            cols.append(np.full(own.shape[0], p))
+        else:
+            cols.append(own)
+    return np.column_stack(cols) if cols else np.zeros((own.shape[0], 0))
+
+
+__all__ = ["Network", "Territory", "Solution", "load", "parse", "willis", "solve", "forest", "territory_trees",
+           "conductances", "inlet_pressures", "symmetric_levels", "mmhg_to_pa"]

@@ -1,0 +1,286 @@
+"""The brain anatomy: network files, the exact network solve, the forest engine, per-territory outputs."""
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import embolus
+from embolus import network
+from embolus.flow import open_conductances
+from embolus.tree import symmetric_tree
+from embolus.units import MM, mmhg_to_pa
+from embolus.validation import InvalidValue
+
+from .conftest import write_csv
+
+SMALL = 0.15  # terminal radius (mm) of the small willis trees in these tests
+
+
+def write_net(tmp_path, data, name="net.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps(data))
+    return str(path)
+
+
+ONE = {"inlets": {"in": {}}, "vessels": [{"id": "root", "from": "in", "to": "t", "radius_mm": 0.1, "length_mm": 1.0}],
+       "territories": [{"name": "T", "vessel": "root", "tissue_ml": 5.0, "levels": 8}]}
+
+
+# ---- the network file -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("change, words", [
+    (lambda d: d["vessels"][0].update(radius_mm=-1), ["vessels row 1", "radius_mm"]),
+    (lambda d: d["vessels"][0].update(to="in"), ["vessels row 1", "different nodes"]),
+    (lambda d: d["vessels"].append(dict(d["vessels"][0])), ["vessels row 2", "repeats"]),
+    (lambda d: d["territories"][0].update(vessel="nope"), ["territories row 1", "'nope'"]),
+    (lambda d: d["territories"][0].update(tissue_ml=0), ["territories row 1", "tissue_ml"]),
+    (lambda d: d["territories"][0].pop("levels"), ["territories row 1", "give one of"]),
+    (lambda d: d["inlets"].update(zz={}), ["inlets row 2", "'zz'"]),
+    (lambda d: d["vessels"][0].update(colour="red"), ["vessels row 1", "colour"]),
+])
+def test_network_errors_name_the_row(tmp_path, change, words):
+    data = json.loads(json.dumps(ONE))
+    change(data)
+    with pytest.raises(InvalidValue) as info:
+        network.load(write_net(tmp_path, data))
+    message = str(info.value)
+    assert "\n" not in message
+    for w in words:
+        assert w in message, message
+
+
+def test_bad_json_names_the_line(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text('{"inlets": {}\n,,}')
+    with pytest.raises(InvalidValue, match="line 2"):
+        network.load(str(path))
+
+
+def test_variants_remove_their_segments():
+    full = set(network.willis().vessel_ids)
+    assert full - set(network.willis("no-acoa").vessel_ids) == {"ACoA"}
+    assert full - set(network.willis("no-pcoa-both").vessel_ids) == {"L_PCoA", "R_PCoA"}
+    assert full - set(network.willis("fetal-pca-left").vessel_ids) == {"L_P1"}
+    assert full - set(network.willis("no-a1-left").vessel_ids) == {"L_A1"}
+    with pytest.raises(InvalidValue, match="variant = 'none'"):
+        network.load("willis", "none")
+
+
+# ---- the exact solve against an independent sparse solve of everything ---------------------------------
+
+def _sparse_whole(net, trees, blocked_net, holds, p_in, p_cap):
+    """Every vessel of the network and of its trees written out, Kirchhoff at every node, scipy.sparse."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse.linalg import spsolve
+
+    n_net = len(net.nodes)
+    edges = []  # (node a, node b, conductance); node -1: the capillaries
+    g_net = network.conductances(net)
+    outlet = net.outlet
+    count = n_net
+    for v in range(net.n_vessels):
+        if outlet[v] < 0 and not blocked_net[v]:
+            edges.append((net.frm[v], net.to[v], g_net[v]))
+    for t, tree in enumerate(trees):
+        ter = net.territories[t]
+        below = np.arange(tree.n_vessels) + count  # the node below each tree vessel
+        count += tree.n_vessels
+        for v in range(tree.n_vessels):
+            up = net.frm[ter.vessel] if v == 0 else below[tree.parent[v]]
+            if holds[t][v] == 0:
+                edges.append((up, below[v], 1.0 / tree.resistance[v]))
+            if tree.child_start[v] == tree.child_start[v + 1]:
+                edges.append((below[v], -1, np.inf))  # a terminal drains into the capillaries
+    cap = count
+    n = count + 1
+    a = np.array([e[0] for e in edges])
+    b = np.array([cap if e[1] == -1 else e[1] for e in edges])
+    g = np.array([e[2] for e in edges])
+    fixed = {int(i): float(p) for i, p in zip(net.inlets, p_in)}
+    fixed[cap] = p_cap
+    # terminal nodes at the capillaries: merge by giving them the capillary pressure
+    for x, y, gg in zip(a, b, g):
+        if np.isinf(gg):
+            fixed[int(x)] = p_cap
+    keep = ~np.isinf(g)
+    a, b, g = a[keep], b[keep], g[keep]
+    adj = sp.coo_matrix((np.ones(a.shape[0]), (a, b)), shape=(n, n))
+    _, label = connected_components(adj, directed=False)
+    anchored = {label[i] for i in fixed}
+    unknown = [i for i in range(n) if i not in fixed and label[i] in anchored]
+    pos = {u: j for j, u in enumerate(unknown)}
+    rows, cols, vals = [], [], []
+    rhs = np.zeros(len(unknown))
+    for x, y, gg in zip(a, b, g):
+        for p, q in ((x, y), (y, x)):
+            if p in pos:
+                rows.append(pos[p]); cols.append(pos[p]); vals.append(gg)
+                if q in pos:
+                    rows.append(pos[p]); cols.append(pos[q]); vals.append(-gg)
+                elif q in fixed:
+                    rhs[pos[p]] += gg * fixed[q]
+    A = sp.csr_matrix((vals, (rows, cols)), shape=(len(unknown), len(unknown)))
+    x = spsolve(A, rhs) if unknown else np.zeros(0)
+    p = np.full(n, p_cap)
+    for i, val in fixed.items():
+        p[i] = val
+    p[unknown] = x
+    return p[:n_net]
+
+
+@settings(max_examples=25, deadline=None)
+@given(variant=st.sampled_from(network.VARIANTS), seed=st.integers(0, 10**6), p_cap=st.sampled_from([0.0, 10.0]))
+def test_network_pressures_equal_a_sparse_solve_of_the_whole_network(variant, seed, p_cap):
+    net = network.willis(variant)
+    trees = network.territory_trees(net, terminal_mm=0.25)
+    rng = np.random.default_rng(seed)
+    blocked = (rng.random(net.n_vessels) < 0.15) & (net.outlet < 0)
+    holds = []
+    g_tree = np.zeros(len(trees))
+    for t, tree in enumerate(trees):
+        hold = (rng.random(tree.n_vessels) < 0.08).astype(np.int32)
+        G = np.empty(tree.n_vessels)
+        open_conductances(tree.child_start, tree.resistance, hold, G)
+        g_tree[t] = G[0]
+        holds.append(hold)
+    p_in = mmhg_to_pa(rng.uniform(60.0, 120.0, len(net.inlets)))
+    g = np.where(blocked, 0.0, network.conductances(net))
+    sol = network.solve(net, g, g_tree, p_in, mmhg_to_pa(p_cap))
+    want = _sparse_whole(net, trees, blocked, holds, p_in, mmhg_to_pa(p_cap))
+    np.testing.assert_allclose(sol.pressure, want, rtol=1e-9, atol=1e-9 * p_in.max())
+
+
+def test_z_is_the_change_of_the_root_pressure_with_its_conductance():
+    net = network.willis()
+    g = network.conductances(net)
+    g_tree = np.full(6, 2e-9)
+    p_in = np.full(4, mmhg_to_pa(100.0))
+    s0 = network.solve(net, g, g_tree, p_in, 0.0)
+    node = net.frm[net.territories[2].vessel]
+    for d in (-2e-9, -1e-9, 3e-9):
+        g2 = g_tree.copy()
+        g2[2] += d
+        s1 = network.solve(net, g, g2, p_in, 0.0)
+        assert s1.pressure[node] == pytest.approx(s0.pressure[node] / (1.0 + d * s0.z[2]), rel=1e-12)
+
+
+# ---- the forest engine ------------------------------------------------------------------------------
+
+def test_one_vessel_network_equals_the_plain_tree_bit_for_bit(tmp_path):
+    levels = 8
+    data = json.loads(json.dumps(ONE))
+    data["vessels"][0].update(radius_mm=0.1, length_mm=1.0)  # the symmetric tree's root: lambda r = 10 x 0.1 mm
+    data["territories"][0]["levels"] = levels
+    path = write_net(tmp_path, data)
+    common = dict(n_emboli=60, r_max=0.12, solubility=4.0, capillary_pressure=5.0)
+    plain = embolus.simulate(embolus.Scenario(levels=levels, root_radius=0.1, **common), seed=3)
+    brain = embolus.simulate(embolus.Scenario(anatomy=path, **common), seed=3)
+    for name in ("blocked_fraction", "longest_no_flow", "total_no_flow"):
+        np.testing.assert_array_equal(plain.dataset[name].values, brain.dataset[name].values)
+    assert np.array_equal(plain.intervals[:, 0] + 1, brain.intervals[:, 0])
+    assert np.array_equal(plain.intervals[:, 1:], brain.intervals[:, 1:])
+    keys = [k for k in plain.summary if k not in ("version",)]
+    assert {k: plain.summary[k] for k in keys} == {k: brain.summary[k] for k in keys}
+    assert brain.summary["territories"]["T"]["over_threshold"] == plain.summary["over_threshold"]
+    assert plain.summary["peak_blocked_fraction"] > 0  # the comparison saw blockages
+
+
+def _conservation(net, flow):
+    """Largest net outflow at any node that conserves flow, over the largest flow, per step."""
+    inner = np.setdiff1d(np.arange(len(net.nodes)), np.concatenate((net.inlets, [net.to[t.vessel] for t in net.territories])))
+    out = np.zeros((flow.shape[0], len(net.nodes)))
+    np.add.at(out.T, net.frm, flow.T)
+    np.add.at(out.T, net.to, -flow.T)
+    return np.abs(out[:, inner]).max(axis=1) / np.abs(flow).max(axis=1)
+
+
+def test_flow_is_conserved_at_every_node_at_every_step():
+    sc = embolus.Scenario(anatomy="willis", terminal_radius=SMALL, n_emboli=150, r_max=0.25, solubility=5.0, deformable=False)
+    r = embolus.simulate(sc, seed=11)
+    flow = r.dataset["network_flow"].values
+    assert flow.shape == (r.summary["steps"], 20)
+    assert _conservation(sc.network(), flow).max() < 1e-12
+    assert len({tuple(x) for x in flow}) > 2  # the flows changed during the run
+    total = sum(t["entered"] for t in r.summary["territories"].values())
+    assert total == r.summary["entered"] == 150
+
+
+def test_left_and_right_agree_within_their_standard_errors():
+    sc = embolus.Scenario(anatomy="willis", terminal_radius=SMALL, n_emboli=120, r_max=0.25, solubility=5.0, buoyancy=0.0, deformable=False)
+    runs = [embolus.simulate(sc, seed=5, member=m).summary["territories"] for m in range(12)]
+    for kind in ("ACA", "MCA", "PCA"):
+        for key in ("blocked_fraction_integral_s", "entered"):
+            left = np.array([r[f"L_{kind}"][key] for r in runs], dtype=float)
+            right = np.array([r[f"R_{kind}"][key] for r in runs], dtype=float)
+            diff = left - right
+            se = diff.std(ddof=1) / np.sqrt(diff.shape[0])
+            assert abs(diff.mean()) <= 3.0 * se + 1e-12, (kind, key, diff.mean(), se)
+
+
+def _lodge_in_l_m1(tmp_path, variant):
+    emboli = write_csv(tmp_path / f"big_{variant}.csv", "time_s,radius_mm", [(5.0, 1.6)])
+    sc = embolus.Scenario(anatomy="willis", variant=variant, terminal_radius=SMALL, emboli=emboli, inlet="L_M1",
+                          deformable=False, t_max=60.0)
+    r = embolus.simulate(sc, seed=1)
+    ds = r.dataset
+    return ds, list(sc.network().vessel_ids)
+
+
+def test_a_bubble_held_in_the_left_m1_reroutes_through_the_communicating_arteries(tmp_path):
+    ds, ids = _lodge_in_l_m1(tmp_path, "complete")
+    q = ds["network_flow"].values
+    before, after = q[2], q[-1]
+    assert before[ids.index("L_M1")] > 0 and after[ids.index("L_M1")] == 0.0
+    assert ds["territory_blocked_fraction"].sel(territory="L_MCA").values[-1] == 1.0
+    assert abs(before[ids.index("ACoA")]) < 1e-9 * before.max()  # symmetric: nothing crosses
+    assert after[ids.index("ACoA")] > 1e-3 * before.max()  # the left pushes blood to the right
+    ds2, ids2 = _lodge_in_l_m1(tmp_path, "no-acoa")
+    assert "ACoA" not in ids2
+    q2 = ds2["network_flow"].values
+    # without the ACoA the anterior circulations are joined only through the posterior one
+    assert q2[-1][ids2.index("L_ICA")] < q2[2][ids2.index("L_ICA")]
+
+
+def test_inlet_column_of_territories_and_tissue(tmp_path):
+    sc = embolus.Scenario(anatomy="willis", terminal_radius=SMALL, n_emboli=40, r_max=0.25, inlet="R_M1", solubility=5.0, deformable=False)
+    r = embolus.simulate(sc, seed=2)
+    ter = r.summary["territories"]
+    assert ter["R_MCA"]["entered"] == 40
+    assert all(t["entered"] == 0 for name, t in ter.items() if name != "R_MCA")
+    for name, t in ter.items():
+        for k, v in t["tissue_ml_over_threshold"].items():
+            assert v == pytest.approx(t["over_threshold"][k] * t["tissue_ml"])
+    total = r.summary["tissue_ml_over_threshold"]
+    assert total["600"] == pytest.approx(sum(t["tissue_ml_over_threshold"]["600"] for t in ter.values()))
+
+
+def test_open_state_shares_are_near_the_measured_ones():
+    """Zarrinkoob et al. 2015: MCA 21%, ACA 12%, PCA 8% of the total flow on each side."""
+    net = network.willis()
+    trees = network.territory_trees(net, terminal_mm=network.WILLIS_TERMINAL_MM * 8)
+    g_tree = np.array([1.0 / (t.resistance[0] + 1.0 / _children_g(t)) for t in trees])
+    s = network.solve(net, network.conductances(net), g_tree, np.full(4, mmhg_to_pa(100.0)), 0.0)
+    q = {t.name: s.flow[t.vessel] for t in net.territories}
+    total = sum(q.values())
+    measured = {"MCA": 21 / 82, "ACA": 12 / 82, "PCA": 8 / 82}
+    for name, flow in q.items():
+        assert flow / total == pytest.approx(measured[name[2:]], abs=0.03)
+
+
+def _children_g(tree):
+    G = np.empty(tree.n_vessels)
+    open_conductances(tree.child_start, tree.resistance, np.zeros(tree.n_vessels, dtype=np.int32), G)
+    return G[1] + G[2]
+
+
+def test_scenario_refuses_bad_anatomy_options(tmp_path):
+    with pytest.raises(InvalidValue, match="inlet = 'L_M7'"):
+        embolus.Scenario(anatomy="willis", inlet="L_M7")
+    with pytest.raises(InvalidValue, match="variant"):
+        embolus.Scenario(variant="no-acoa")
+    with pytest.raises(InvalidValue, match="anatomy = 'nowhere.json'"):
+        embolus.Scenario(anatomy="nowhere.json")
