@@ -96,8 +96,16 @@ SCENARIO_OPTIONS = [
     ("--gas", "gas", str, "NAME", "gas preset: air or soluble20 (20 times more soluble, the paper's)"),
     ("--angles", "angles", str, "MODE", "bifurcation angles for buoyancy: uniform (MODEL.md) or embedded (random 3-D, Murray's angle)"),
     ("--r-cap", "r_cap", float, "MM", "largest radius of a random size distribution, mm: truncates it (none)"),
+    ("--anatomy", "anatomy", str, "willis|FILE.json", "arteries with loops feeding territory trees: the built-in Circle of "
+                                                       "Willis or a network file (docs/anatomy.md)"),
+    ("--variant", "variant", str, "NAME", "variant of willis: complete, no-acoa, no-pcoa-left, no-pcoa-right, no-pcoa-both, "
+                                          "fetal-pca-left, no-a1-left (default complete)"),
+    ("--inlet", "inlet", str, "aorta|VESSEL", "where emboli enter an anatomy: aorta (shared by flow) or a vessel, e.g. L_M1 "
+                                              "(default aorta)"),
+    ("--terminal-radius", "terminal_radius", float, "MM", "terminal radius of an anatomy's grown trees, mm (default: the "
+                                                          "anatomy's; willis 0.00984)"),
 ]
-FILE_FIELDS = ("emboli", "size_file", "pressure_trace", "tree")
+FILE_FIELDS = ("emboli", "size_file", "pressure_trace", "tree", "anatomy")
 SIZE_KEYS = ("distribution", "r_min", "r_max", "radius", "median", "sigma", "size_file", "sizes", "r_mean", "r_cap")
 # a key given on the command line replaces these keys of a config file
 OVERRIDES = {"gas": ("solubility",), "solubility": ("gas",), "emboli": ("n_emboli",),
@@ -113,6 +121,7 @@ CONFLICTS = [
     ((("--pressure-trace",), ("--pressure", "--pulse")), "the trace gives the inlet pressure"),
     ((("--gas",), ("--solubility",)), "the gas preset sets the solubility"),
     ((("--tree",), ("--levels", "--root-radius", "--gamma", "--length-ratio")), "the tree file gives the geometry"),
+    ((("--anatomy",), ("--tree", "--levels", "--root-radius")), "the anatomy builds its own trees"),
 ]
 
 
@@ -183,7 +192,11 @@ def load_config(path) -> dict:
     for key, kind in RUN_KEYS.items():
         if key in values and (isinstance(values[key], bool) or not isinstance(values[key], kind)):
             raise UsageError(f"--config = {path!r}: {key} = {values[key]!r}: must be a whole number")
+    from .network import BUILTIN
+
     for key in FILE_FIELDS:  # relative to the config file's folder
+        if key == "anatomy" and values.get(key) in BUILTIN:
+            continue
         if isinstance(values.get(key), str) and not os.path.isabs(values[key]):
             values[key] = os.path.join(os.path.dirname(path), values[key])
     return values
@@ -361,7 +374,11 @@ def describe(scenario: Scenario) -> str:
     arrivals = "" if scenario.emboli is not None else f", {scenario.rate:g} /s from {scenario.t_start:g} s"
     dissolution = ", deformed dissolution (capped at X = 2.6)" if scenario.dissolution == "deformed" else ""
     angles = " (embedded angles)" if scenario.angles == "embedded" and scenario.buoyancy > 0 else ""
-    if scenario.tree is not None:
+    if scenario.anatomy is not None:
+        net = scenario.network()
+        what = (f"anatomy {net.source} ({len(net.territories)} territories, {scenario.n_vessels} vessels), emboli enter at "
+                f"{scenario.inlet}, ")
+    elif scenario.tree is not None:
         from .treefile import load_cached
 
         t = load_cached(scenario.tree, scenario.viscosity)
@@ -397,6 +414,22 @@ def format_summary(scenario: Scenario, s: dict) -> str:
         f"washout:        {washout}",
         f"steps:          {s['steps']} of {scenario.dt:g} s ({_minutes(s['steps'] * scenario.dt)}){' (censored)' if s['censored'] else ''}",
     ]
+    if "territories" in s:
+        lines += ["", format_territories(s)]
+    return "\n".join(lines)
+
+
+def format_territories(s: dict) -> str:
+    """Per territory: emboli, peak blockage, and the tissue volume without flow for each threshold (mL)."""
+    keys = list(s["tissue_ml_over_threshold"])
+    head = "".join(f"{'> ' + format(float(k) / 60, 'g') + ' min':>12}" for k in keys)
+    lines = [f"tissue at risk (mL without flow for at least):", f"{'territory':<10}{'tissue mL':>10}{'emboli':>8}{'peak':>9}{head}"]
+    for name, t in s["territories"].items():
+        cells = "".join(f"{t['tissue_ml_over_threshold'][k]:>12.3g}" for k in keys)
+        lines.append(f"{name:<10}{t['tissue_ml']:>10.1f}{t['entered']:>8d}{100 * t['peak_blocked_fraction']:>8.2f}%{cells}")
+    total = sum(t["tissue_ml"] for t in s["territories"].values())
+    cells = "".join(f"{s['tissue_ml_over_threshold'][k]:>12.3g}" for k in keys)
+    lines.append(f"{'brain':<10}{total:>10.1f}{s['entered']:>8d}{100 * s['peak_blocked_fraction']:>8.2f}%{cells}")
     return "\n".join(lines)
 
 

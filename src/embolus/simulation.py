@@ -170,7 +170,7 @@ class Simulation:
         scenario.check_resources()
         if tree is not None and not isinstance(tree, Tree):
             raise InvalidType(f"tree = {tree!r}: must be an embolus.Tree")
-        if tree is not None and scenario.anatomy is not None:
+        if tree is not None and scenario.anatomy is not None and tree is not tree_for(scenario):
             raise InvalidValue(f"tree and anatomy = {scenario.anatomy!r}: an anatomy builds its own trees; give one, not both")
         self.tree = tree_for(scenario) if tree is None else tree
         prep = Prepared(scenario, self.tree, self.seed, self.member, shower=bool(shower))
