@@ -284,3 +284,19 @@ def test_scenario_refuses_bad_anatomy_options(tmp_path):
         embolus.Scenario(variant="no-acoa")
     with pytest.raises(InvalidValue, match="anatomy = 'nowhere.json'"):
         embolus.Scenario(anatomy="nowhere.json")
+
+
+def test_an_ensemble_on_the_brain_gives_territory_means_and_standard_errors():
+    from embolus.ensemble import run_ensemble
+
+    sc = embolus.Scenario(anatomy="willis", terminal_radius=SMALL, n_emboli=40, r_max=0.25, deformable=False, solubility=5.0)
+    result = run_ensemble(sc, members=3, seed=4, workers=2)
+    runs = [embolus.simulate(sc, seed=4, member=m).summary for m in range(3)]
+    s = result.summary
+    for name in network.willis().territory_names:
+        x = np.array([r["territories"][name]["tissue_ml_over_threshold"]["600"] for r in runs])
+        assert s["territories"][name]["tissue_ml_over_threshold"]["600"] == pytest.approx(x.mean())
+        assert s["stderr"]["territories"][name]["tissue_ml_over_threshold"]["600"] == pytest.approx(x.std(ddof=1) / np.sqrt(3))
+        assert s["territories"][name]["entered"] == pytest.approx(np.mean([r["territories"][name]["entered"] for r in runs]))
+    assert s["tissue_ml_over_threshold"]["600"] == pytest.approx(np.mean([r["tissue_ml_over_threshold"]["600"] for r in runs]))
+    assert result.dataset.sizes["territory"] == 6

@@ -701,6 +701,20 @@ def format_table(table: dict, names) -> str:
     return "\n".join(lines)
 
 
+def format_territory_table(table: dict) -> str:
+    """Per territory: the mean tissue volume without flow for each threshold, mL, with its standard error."""
+    mean, se = table["mean"], table["stderr"]
+    keys = list(mean["tissue_ml_over_threshold"])
+    head = "".join(f"{'> ' + format(float(k) / 60, 'g') + ' min (mL)':>22}" for k in keys)
+    lines = ["tissue at risk, mean +- standard error:", f"{'territory':<10}{'emboli':>8}{head}"]
+    rows = [(name, mean["territories"][name], se["territories"][name]) for name in mean["territories"]]
+    rows.append(("brain", mean, se))
+    for name, m, e in rows:
+        cells = "".join(f"{m['tissue_ml_over_threshold'][k]:>12.3g} +- {e['tissue_ml_over_threshold'][k]:<6.2g}" for k in keys)
+        lines.append(f"{name:<10}{m['entered']:>8.1f}{cells}")
+    return "\n".join(lines)
+
+
 def cmd_ensemble(args) -> int:
     from .ensemble import SCALARS, run_ensemble
 
@@ -727,6 +741,9 @@ def cmd_ensemble(args) -> int:
         print(describe(scenario))
         print()
         print(format_table(result.table, SCALARS))
+        if "territories" in result.table["mean"]:
+            print()
+            print(format_territory_table(result.table))
         if note:
             print(note)
         if plotted:

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import xarray as xr
 
-from .results import SCALARS, SERIES, EnsembleResult, scalar_table
+from .results import SCALARS, SERIES, EnsembleResult, scalar_table, territory_variables
 from .scenario import Scenario
 from .study import Part, check_study_args, run_study, study_attrs
 from .validation import check_int
@@ -37,6 +37,10 @@ def records_to_dataset(records: list[dict], scenario: Scenario) -> xr.Dataset:
     for name in SCALARS:
         data[name] = ("member", np.array([r[name] for r in records]))
     data["over_threshold"] = (("member", "threshold"), np.stack([r["over_threshold"] for r in records]))
+    extra = {}
+    if "territory" in records[0]:
+        more, extra = territory_variables(records)
+        data.update(more)
     if "longest_no_flow" in records[0]:
         for name in ("longest_no_flow", "total_no_flow"):
             data[name] = (("member", "terminal"), np.stack([r[name] for r in records]))
@@ -44,6 +48,7 @@ def records_to_dataset(records: list[dict], scenario: Scenario) -> xr.Dataset:
         "member": np.array([r["member"] for r in records]),
         "time": np.arange(n_time) * scenario.dt,
         "threshold": np.array([t * 60.0 for t in scenario.thresholds]),
+        **extra,
     }
     ds = xr.Dataset(data, coords=coords)
     ds["censored"] = ds["censored"].astype(np.int8)

@@ -106,6 +106,53 @@ def territory_summaries(anatomy: dict, dt: float, thresholds, censored: bool) ->
     return out
 
 
+def territory_record(summary: dict, thresholds) -> dict:
+    """A run's per-territory outputs as arrays for a study: every scalar (territory, scalar), the
+    shares and tissue volumes over the thresholds (territory, threshold), and the whole brain's."""
+    ter = summary["territories"]
+    keys = [threshold_key(t) for t in thresholds]
+    return {
+        "territory": list(ter),
+        "territory_scalars": np.array([[math.nan if t[n] is None else float(t[n]) for n in SCALARS] for t in ter.values()]),
+        "territory_over_threshold": np.array([[t["over_threshold"][k] for k in keys] for t in ter.values()]),
+        "territory_tissue_ml": np.array([[t["tissue_ml_over_threshold"][k] for k in keys] for t in ter.values()]),
+        "tissue_ml_over_threshold": np.array([summary["tissue_ml_over_threshold"][k] for k in keys]),
+    }
+
+
+def territory_variables(records: list[dict]) -> tuple[dict, dict]:
+    """The Dataset variables and coordinate of :func:`territory_record` over members (records in member order)."""
+    data = {f"territory_{n}": (("member", "territory"), np.stack([r["territory_scalars"][:, i] for r in records]))
+            for i, n in enumerate(SCALARS)}
+    for name in ("territory_over_threshold", "territory_tissue_ml"):
+        data[name] = (("member", "territory", "threshold"), np.stack([r[name] for r in records]))
+    data["tissue_ml_over_threshold"] = (("member", "threshold"), np.stack([r["tissue_ml_over_threshold"] for r in records]))
+    return data, {"territory": np.array(records[0]["territory"], dtype=str)}
+
+
+def _territory_table(ds: xr.Dataset, table: dict) -> None:
+    """Add the per-territory statistics (and the whole brain's tissue volumes) to a :func:`scalar_table`."""
+    keys = [f"{t:g}" for t in ds["threshold"].values]
+    for stat in table:
+        table[stat]["territories"] = {}
+        table[stat]["tissue_ml_over_threshold"] = {}
+    for j, key in enumerate(keys):
+        for stat, value in _stats(ds["tissue_ml_over_threshold"].values[:, j]).items():
+            table[stat]["tissue_ml_over_threshold"][key] = value
+    for i, name in enumerate(ds["territory"].values.tolist()):
+        cell = {stat: {"over_threshold": {}, "tissue_ml_over_threshold": {}} for stat in table}
+        for n in SCALARS:
+            x = ds[f"territory_{n}"].values[:, i].astype(float)
+            for stat, value in _stats(x[~np.isnan(x)]).items():
+                cell[stat][n] = value
+        for j, key in enumerate(keys):
+            for var, out in (("territory_over_threshold", "over_threshold"), ("territory_tissue_ml", "tissue_ml_over_threshold")):
+                for stat, value in _stats(ds[var].values[:, i, j]).items():
+                    cell[stat][out][key] = value
+        for stat in table:
+            table[stat]["territories"][name] = cell[stat]
+
+
 def blockage_variables(intervals) -> dict:
     """The run's blockages, one per (vessel, first step, end step): time = step x dt."""
     iv = np.asarray(intervals, dtype=np.int64).reshape(-1, 3)
@@ -394,6 +441,8 @@ def scalar_table(ds: xr.Dataset) -> dict:
         key = f"{t:g}"
         for stat, value in _stats(ds["over_threshold"].values[:, j]).items():
             table[stat]["over_threshold"][key] = value
+    if "territory" in ds.dims:
+        _territory_table(ds, table)
     return table
 
 

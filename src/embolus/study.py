@@ -21,7 +21,7 @@ from ._version import __version__
 from .draws import LargerThanRoot
 from .fileio import provenance
 from .parallel import check_workers, run_tasks
-from .results import SCALARS, SERIES, threshold_key
+from .results import SCALARS, SERIES, territory_record, threshold_key
 from .scenario import Scenario
 from .simulation import check_seed, new_seed, simulate
 from .store import StoredRun, Store, stored_run
@@ -60,6 +60,8 @@ def run_member(scenario: Scenario, seed: int, member: int, keep_terminals: bool 
     record["over_threshold"] = np.array([s["over_threshold"][threshold_key(t)] for t in scenario.thresholds])
     for name in SERIES:
         record[name] = r.series(name)
+    if "territories" in s:
+        record.update(territory_record(s, scenario.thresholds))
     if keep_terminals:
         record["longest_no_flow"] = r.longest_no_flow
         record["total_no_flow"] = r.total_no_flow
