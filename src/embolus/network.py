@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .presets import BLOOD_VISCOSITY, LENGTH_RATIO, MURRAY_GAMMA
-from .tree import Tree, poiseuille_resistance, symmetric_tree
+from .tree import Tree, check_memory, poiseuille_resistance, symmetric_tree
 from .units import MM, mmhg_to_pa
 from .validation import RANGES, InvalidType, InvalidValue, check_range, check_real
 
@@ -73,13 +73,18 @@ class Network:
     def n_vessels(self) -> int:
         return len(self.vessel_ids)
 
-    @property
+    @functools.cached_property
     def outlet(self) -> np.ndarray:
         """Territory index of each vessel, -1 for a vessel of the network itself."""
         out = np.full(self.n_vessels, -1, dtype=np.int64)
         for t, ter in enumerate(self.territories):
             out[ter.vessel] = t
         return out
+
+    @functools.cached_property
+    def tree_node(self) -> np.ndarray:
+        """The node upstream of each territory's root (its outlet vessel's 'from' node)."""
+        return np.array([self.frm[t.vessel] for t in self.territories], dtype=np.int64)
 
     @property
     def territory_names(self) -> list[str]:
@@ -420,7 +425,7 @@ def count_vessels(net: Network, gamma: float = MURRAY_GAMMA, terminal_mm: float 
     Examples
     --------
     >>> count_vessels(willis(), terminal_mm=0.3)
-    379
+    891
     """
     return 1 + sum(n for n, _ in _sizes(net, gamma, length_ratio, viscosity, terminal_mm))
 
@@ -432,7 +437,7 @@ def narrowest_mm(net: Network, gamma: float = MURRAY_GAMMA, terminal_mm: float |
     Examples
     --------
     >>> round(narrowest_mm(willis()) * 1000, 2)
-    8.94
+    8.87
     """
     return min(r for _, r in _sizes(net, gamma, length_ratio, viscosity, terminal_mm))
 
@@ -465,7 +470,7 @@ def territory_trees(net: Network, gamma: float = MURRAY_GAMMA, length_ratio: flo
     Examples
     --------
     >>> [t.n_vessels for t in territory_trees(willis(), terminal_mm=0.3)][:2]
-    [63, 63]
+    [127, 127]
     """
     out = []
     for ter in net.territories:
@@ -495,17 +500,42 @@ def forest(trees: list[Tree], lengths_mm) -> Tree:
     Examples
     --------
     >>> f = forest([symmetric_tree(2), symmetric_tree(3)], [5.0, 5.0])
-    >>> f.n_vessels, f.n_terminals, list(f.children(0))
+    >>> f.n_vessels, f.n_terminals, f.children(0).tolist()
     (11, 6, [1, 2])
     """
-    sizes = [t.n_vessels for t in trees]
+    sizes = np.array([t.n_vessels for t in trees], dtype=np.int64)
     base = np.concatenate(([1], 1 + np.cumsum(sizes)[:-1]))
-    parent = np.concatenate([[-1]] + [np.where(t.parent >= 0, t.parent + b, 0) for t, b in zip(trees, base)])
+    n = int(1 + sizes.sum())
+    check_memory(n, "the forest of territory trees")
+    # breadth-first over the forest: depth by depth, tree by tree (each tree is breadth-first already)
+    bounds = []
+    for t in trees:
+        depth = t.depth()
+        bounds.append(np.searchsorted(depth, np.arange(t.max_depth + 2)))
+    deepest = max(t.max_depth for t in trees)
+    pieces = [np.zeros(1, dtype=np.int64)]
+    for d in range(deepest + 1):
+        for t, b, bd in zip(trees, base, bounds):
+            if d <= t.max_depth:
+                pieces.append(np.arange(b + bd[d], b + bd[d + 1], dtype=np.int64))
+    order = np.concatenate(pieces)
+    del pieces
+    old_parent = np.concatenate([np.array([-1])] + [np.where(t.parent >= 0, t.parent + b, 0) for t, b in zip(trees, base)])
+    new_index = np.empty(n, dtype=np.int64)
+    new_index[order] = np.arange(n)
+    parent = new_index[old_parent[order]]
+    parent[0] = -1
+    del old_parent, new_index
+    counts = np.bincount(parent[1:], minlength=n)
+    child_start = np.empty(n + 1, dtype=np.int32)
+    child_start[0] = 1
+    np.cumsum(counts, out=child_start[1:])
+    child_start[1:] += 1
+    del counts
     radius = np.concatenate([[max(float(t.radius[0]) for t in trees)]] + [t.radius for t in trees])
-    length = np.concatenate([[radius[0]]] + [t.length for t in trees])
+    length = np.concatenate([radius[:1]] + [t.length for t in trees])
     length[base] = np.asarray(lengths_mm, dtype=float) * MM
-    viscosity = trees[0].viscosity
-    return Tree.from_parents(parent, radius, length, viscosity)
+    return Tree(parent.astype(np.int32), child_start, radius[order], length[order], trees[0].viscosity)
 
 
 # ---- the exact solve ---------------------------------------------------------------------------------------
@@ -560,7 +590,7 @@ def solve(net: Network, g_vessel: np.ndarray, g_tree: np.ndarray, p_inlet: np.nd
     fixed[net.inlets] = True
     x_fixed = np.zeros(n)
     x_fixed[net.inlets] = np.asarray(p_inlet, dtype=float) - p_cap
-    tree_node = np.array([net.frm[t.vessel] for t in net.territories], dtype=np.int64)
+    tree_node = net.tree_node
     g = np.where(outlet < 0, g_vessel, 0.0)
     ground = np.bincount(tree_node, weights=g_tree, minlength=n)
     # which nodes feel an inlet through open vessels
@@ -578,38 +608,31 @@ def solve(net: Network, g_vessel: np.ndarray, g_tree: np.ndarray, p_inlet: np.nd
     x = x_fixed.copy()
     z = np.zeros(len(net.territories))
     if unknown.shape[0]:
+        gi = g[inner]
+        lap = np.zeros((n, n))
+        np.add.at(lap, (a, a), gi)
+        np.add.at(lap, (b, b), gi)
+        np.add.at(lap, (a, b), -gi)
+        np.add.at(lap, (b, a), -gi)
+        A = lap[np.ix_(unknown, unknown)]
+        A[np.diag_indices_from(A)] += ground[unknown]
+        rhs = -lap[np.ix_(unknown, net.inlets)] @ x_fixed[net.inlets]
         pos = np.full(n, -1, dtype=np.int64)
         pos[unknown] = np.arange(unknown.shape[0])
-        m = unknown.shape[0]
-        A = np.zeros((m, m))
-        rhs = np.zeros(m)
-        A[np.arange(m), np.arange(m)] = ground[unknown]
-        for va, vb, gv in zip(a, b, g[inner]):
-            if gv <= 0.0:
-                continue
-            for p, q in ((va, vb), (vb, va)):
-                if pos[p] >= 0:
-                    A[pos[p], pos[p]] += gv
-                    if pos[q] >= 0:
-                        A[pos[p], pos[q]] -= gv
-                    else:
-                        rhs[pos[p]] += gv * x_fixed[q]
         t_pos = pos[tree_node]
         cols = np.unique(t_pos[t_pos >= 0])
-        e = np.zeros((m, cols.shape[0]))
+        e = np.zeros((unknown.shape[0], cols.shape[0]))
         e[cols, np.arange(cols.shape[0])] = 1.0
         sol = np.linalg.solve(A, np.column_stack((rhs, e)))
         x[unknown] = sol[:, 0]
-        zi = sol[cols, 1 + np.arange(cols.shape[0])]
-        for t, p in enumerate(t_pos):
-            if p >= 0:
-                z[t] = zi[np.searchsorted(cols, p)]
+        have = t_pos >= 0
+        z[have] = sol[t_pos[have], 1 + np.searchsorted(cols, t_pos[have])]
     p = x + p_cap
     p[~reach] = p_cap
     p[net.inlets] = p_inlet  # exactly as given
     flow = np.where(outlet < 0, g * (p[net.frm] - p[net.to]), 0.0)
-    for t, ter in enumerate(net.territories):
-        flow[ter.vessel] = g_tree[t] * (p[tree_node[t]] - p_cap)
+    flow[outlet >= 0] = 0.0
+    flow[[t.vessel for t in net.territories]] = g_tree * (p[tree_node] - p_cap)
     return Solution(p, flow, z)
 
 

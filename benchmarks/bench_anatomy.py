@@ -1,0 +1,139 @@
+"""The whole brain: the built-in Circle of Willis with six territory trees. Prints Markdown for BENCHMARKS.md.
+
+    python benchmarks/bench_anatomy.py                      # paper terminal size, 1500 emboli, seed 2013
+    python benchmarks/bench_anatomy.py --terminal-radius 0.05 --members 0
+    python benchmarks/bench_anatomy.py --members 100 --workers 16   # the 100-member ensemble through Dask
+    python benchmarks/bench_anatomy.py --network-scaling            # cost against the number of network vessels
+
+Each case runs in a fresh process pinned to one core, so its peak memory (VmHWM) is its own. The
+timings split the run into building the forest of trees (``tree_for``), setting up the run
+(``Simulation``) and running it (``finish``), after a warm-up on small trees that compiles or
+loads the kernels. The target (issue 11): at the paper's terminal size (about 10 um; tens of
+millions of vessels) and 1500 emboli, at most 10 s and 6 GB on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+
+def pin():
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+
+def peak_mib() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def one(terminal: float | None, n_emboli: int, seed: int, variant: str) -> dict:
+    """Time one whole-brain run in this process."""
+    pin()
+    import embolus
+    from embolus.simulation import Simulation, tree_for
+
+    warm = embolus.Scenario(anatomy="willis", terminal_radius=0.2, n_emboli=20)
+    embolus.simulate(warm, seed=1)
+    sc = embolus.Scenario(anatomy="willis", variant=variant, terminal_radius=terminal, n_emboli=n_emboli)
+    t0 = time.perf_counter()
+    tree = tree_for(sc)
+    t1 = time.perf_counter()
+    sim = Simulation(sc, seed=seed, tree=tree)
+    t2 = time.perf_counter()
+    sim.finish()
+    t3 = time.perf_counter()
+    r = sim.result()
+    t4 = time.perf_counter()
+    return {"vessels": tree.n_vessels, "terminals": tree.n_terminals, "build_s": t1 - t0, "setup_s": t2 - t1,
+            "run_s": t3 - t2, "result_s": t4 - t3, "total_s": t4 - t0, "peak_mib": peak_mib(),
+            "solves": len(sim._net.log_k), "steps": r.summary["steps"],
+            "tissue_ml_600": r.summary["tissue_ml_over_threshold"][f"{600:g}"]}
+
+
+def scaling(n_loops: int) -> dict:
+    """Network solve cost with ``n_loops`` extra looped vessels (a ladder between the two ICA termini)."""
+    pin()
+    import numpy as np
+
+    from embolus import network
+
+    base = network.willis()
+    data = {"inlets": {n: {} for n in ("L_ICA_in", "R_ICA_in", "L_VA_in", "R_VA_in")},
+            "vessels": [{"id": v, "from": base.nodes[a], "to": base.nodes[b], "radius_mm": float(r), "length_mm": float(l)}
+                        for v, a, b, r, l in zip(base.vessel_ids, base.frm, base.to, base.radius_mm, base.length_mm)],
+            "territories": [{"name": t.name, "vessel": base.vessel_ids[t.vessel], "tissue_ml": t.tissue_ml, "levels": 5}
+                            for t in base.territories]}
+    prev = "L_A1A2"
+    for i in range(n_loops):
+        node = f"x{i}"
+        data["vessels"].append({"id": f"L{i}", "from": prev, "to": node, "radius_mm": 0.5, "length_mm": 5.0})
+        data["vessels"].append({"id": f"R{i}", "from": node, "to": "R_A1A2", "radius_mm": 0.5, "length_mm": 5.0})
+        prev = node
+    net = network.parse(data, "ladder")
+    g = network.conductances(net)
+    g_tree = np.full(len(net.territories), 1e-9)
+    p = np.full(len(net.inlets), 13332.2)
+    network.solve(net, g, g_tree, p, 0.0)
+    reps = 200
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        network.solve(net, g, g_tree, p, 0.0)
+    return {"network_vessels": net.n_vessels, "solve_us": (time.perf_counter() - t0) / reps * 1e6}
+
+
+def child(args) -> dict:
+    out = subprocess.run([sys.executable, __file__, "--child", json.dumps(args)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--terminal-radius", type=float, default=None, help="mm (default: the paper's 0.00984)")
+    p.add_argument("--n-emboli", type=int, default=1500)
+    p.add_argument("--seed", type=int, default=2013)
+    p.add_argument("--variant", default="complete")
+    p.add_argument("--members", type=int, default=0, help="also run an ensemble of this many members (0: none)")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--network-scaling", action="store_true")
+    p.add_argument("--child", help=argparse.SUPPRESS)
+    a = p.parse_args()
+    if a.child:
+        spec = json.loads(a.child)
+        res = scaling(spec["loops"]) if "loops" in spec else one(spec["terminal"], spec["n"], spec["seed"], spec["variant"])
+        print(json.dumps(res))
+        return
+    if a.network_scaling:
+        print("| network vessels | one dense solve (us) |\n| --- | --- |")
+        for loops in (0, 10, 40, 100, 200):
+            r = child({"loops": loops})
+            print(f"| {r['network_vessels']} | {r['solve_us']:.0f} |")
+        return
+    r = child({"terminal": a.terminal_radius, "n": a.n_emboli, "seed": a.seed, "variant": a.variant})
+    print("| vessels | end arterioles | build (s) | set-up (s) | run (s) | result (s) | total (s) | peak (MiB) | network solves |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print(f"| {r['vessels']:,} | {r['terminals']:,} | {r['build_s']:.2f} | {r['setup_s']:.2f} | {r['run_s']:.2f} | "
+          f"{r['result_s']:.2f} | {r['total_s']:.2f} | {r['peak_mib']:.0f} | {r['solves']} |")
+    if a.members:
+        import embolus
+        from embolus.ensemble import run_ensemble
+
+        sc = embolus.Scenario(anatomy="willis", variant=a.variant, terminal_radius=a.terminal_radius, n_emboli=a.n_emboli)
+        t0 = time.perf_counter()
+        res = run_ensemble(sc, members=a.members, seed=a.seed, workers=a.workers)
+        dt = time.perf_counter() - t0
+        s = res.summary
+        print(f"\nensemble of {a.members} members in {dt:.0f} s: tissue without flow >= 10 min "
+              f"{s['tissue_ml_over_threshold']['600']:.3g} +- {s['stderr']['tissue_ml_over_threshold']['600']:.2g} mL")
+
+
+if __name__ == "__main__":
+    main()
