@@ -300,3 +300,51 @@ def test_an_ensemble_on_the_brain_gives_territory_means_and_standard_errors():
         assert s["territories"][name]["entered"] == pytest.approx(np.mean([r["territories"][name]["entered"] for r in runs]))
     assert s["tissue_ml_over_threshold"]["600"] == pytest.approx(np.mean([r["tissue_ml_over_threshold"]["600"] for r in runs]))
     assert result.dataset.sizes["territory"] == 6
+
+
+def _one_bubble(tmp_path, variant, vessel, radius_mm, **kw):
+    emboli = write_csv(tmp_path / f"one_{variant}_{vessel}.csv", "time_s,radius_mm", [(5.0, radius_mm)])
+    sc = embolus.Scenario(anatomy="willis", variant=variant, terminal_radius=SMALL, emboli=emboli, inlet=vessel,
+                          deformable=False, **kw)
+    return sc, embolus.simulate(sc, seed=1)
+
+
+def test_a_bubble_held_in_a1_is_bypassed_through_the_acoa(tmp_path):
+    sc, r = _one_bubble(tmp_path, "complete", "L_A1", 1.2, t_max=60.0, thresholds=(0.5,))
+    ds = r.dataset
+    ids = list(sc.network().vessel_ids)
+    q = ds["network_flow"].values
+    assert q[2][ids.index("L_A1")] > 0 and q[-1][ids.index("L_A1")] == 0.0
+    assert q[-1][ids.index("ACoA")] < 0  # from right to left ('from' is the left A1/A2 junction)
+    assert q[-1][ids.index("L_A2")] > 0  # the left ACA is fed across the midline
+    assert list(ds["network_blockage_vessel"].values) == ["L_A1"]
+    assert r.summary["territories"]["L_ACA"]["peak_blocked_fraction"] == 0.0
+    assert ds["held"].values[-1] == 1  # held in the network, counted with the held emboli
+    assert _conservation(sc.network(), q).max() < 1e-12
+
+
+def test_without_the_acoa_a_blocked_a1_cuts_the_left_aca_off(tmp_path):
+    sc, r = _one_bubble(tmp_path, "no-acoa", "L_A1", 1.2, t_max=120.0, thresholds=(0.5,))
+    ter = r.summary["territories"]
+    assert ter["L_ACA"]["peak_blocked_fraction"] == 1.0
+    assert ter["L_ACA"]["tissue_ml_over_threshold"]["30"] == pytest.approx(ter["L_ACA"]["tissue_ml"])
+    assert ter["R_ACA"]["peak_blocked_fraction"] == 0.0
+    longest = r.dataset["longest_no_flow"].values[r.dataset["terminal_territory"].values == 0]
+    assert np.all(longest == longest[0]) and longest[0] > 100.0
+
+
+def test_a_bubble_in_a_network_vessel_goes_on_once_it_fits_and_the_flow_returns(tmp_path):
+    sc, r = _one_bubble(tmp_path, "complete", "L_A1", 1.2, solubility=1000.0)
+    ds = r.dataset
+    q = ds["network_flow"].values
+    a1 = list(sc.network().vessel_ids).index("L_A1")
+    start, end = int(ds["network_blockage_start"].values[0]), int(ds["network_blockage_end"].values[0])
+    # a rigid sphere is held while a >= r: it shrinks as a0 sqrt(1 - t / T) below the A1's radius at step `end`
+    life = 4 * np.pi * (97.5 / 1000.0) * 1.2**2 * 60.0
+    radius = lambda k: 1.2 * np.sqrt(1.0 - (k - 5) / life)
+    assert start == 5 and radius(end) < 1.17 <= radius(end - 1)
+    assert np.all(q[start:end, a1] == 0.0) and q[end, a1] > 0.0
+    np.testing.assert_allclose(q[-1], q[0], rtol=1e-12, atol=1e-18)
+    ter = r.summary["territories"]["L_ACA"]
+    assert ter["entered"] == 1 and ter["t_last_arrival_s"] == end
+    assert r.summary["entered"] == 1 and r.summary["exited"] + r.summary["dissolved"] == 1

@@ -22,8 +22,8 @@ from .numba_config import hot, jit, step_loop
 from .physics import aspect_ratio, dissolve_step, is_held, radius_at_age
 from .routing import choose
 
-# embolus status
-WAITING, NEW, FREE, HELD, EXITED, DISSOLVED = 0, 1, 2, 3, 4, 5
+# embolus status; OUTSIDE: in a network vessel, outside the trees (embolus.netrun keeps it)
+WAITING, NEW, FREE, HELD, EXITED, DISSOLVED, OUTSIDE = 0, 1, 2, 3, 4, 5, 6
 
 # counters; RESUME: 1 + the place in the active list where a step stopped for routing draws or a network
 # solve (0: none); DIRTY: a territory's root conductance changed since the network was last solved
@@ -365,12 +365,16 @@ def advance(tree, flow, emb, par, rec, scratch, paths, pst, p_in, uniforms, c, k
             # 1. arrivals
             for _ in range(n_arr):
                 e = c[NEXT]
+                c[NEXT] += 1
+                c[ENTERED] += 1
+                if entry[e] < 0:  # held or waiting in a network vessel: counted there
+                    status[e] = OUTSIDE
+                    pos[e] = -1
+                    continue
                 status[e] = NEW
                 pos[e] = entry[e]
                 active[c[N_ACTIVE]] = e
                 c[N_ACTIVE] += 1
-                c[NEXT] += 1
-                c[ENTERED] += 1
                 c[IN_TREE] += 1
 
             # 2. dissolution

@@ -18,18 +18,12 @@ needs SciPy, which embolus keeps out of its start-up (docs/anatomy.md, "Design")
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from . import engine, network
-from .physics import is_held
+from .physics import aspect_ratio, dissolve_step, is_held, radius_at_age
 from .routing import choose
 from .units import MM, mmhg_to_pa
-
-
-class NetworkHoldSkipped(UserWarning):
-    """An embolus would be held in a network vessel that roots no territory; it passed on (not yet modelled)."""
 
 
 class NetworkRun:
@@ -54,7 +48,12 @@ class NetworkRun:
         self.log_k: list[int] = []
         self.log_flow: list[np.ndarray] = []
         self.log_p: list[np.ndarray] = []
-        self.skipped = 0
+        self.outside: dict[int, tuple[int, bool]] = {}  # emboli in network vessels: (vessel, held there)
+        self.blocks = np.zeros(net.n_vessels, dtype=np.int64)
+        self.since = np.zeros(net.n_vessels, dtype=np.int64)
+        self.intervals: list[tuple[int, int, int]] = []
+        self.a2_before: dict[int, float] = {}
+        self.entered_at: dict[int, int] = {}  # the step each embolus released from a network vessel entered its territory  # (network vessel, first step, end step) of each blockage
         self.solved_p = None
         self.sol = None
 
@@ -71,7 +70,7 @@ class NetworkRun:
         fo = sim._forest
         G = sim._flow.G
         p_in = mmhg_to_pa(self.p_mmhg[k])
-        sol = network.solve(self.net, self.g_vessel, G[self.roots], p_in, self.p_cap)
+        sol = network.solve(self.net, self.g_open(), G[self.roots], p_in, self.p_cap)
         fo.p_root[:] = sol.pressure[self.tree_node]
         fo.z_root[:] = sol.z
         sim._c[engine.VERSION] += 1
@@ -109,40 +108,160 @@ class NetworkRun:
         q = self.sol.flow[vessels]
         return np.where(self.net.frm[vessels] == node, q, -q)
 
-    def route(self, e: int) -> None:
-        """Send embolus ``e`` (arriving now) through the network to a territory root (``entry``)."""
+    def _held_in(self, e: int, v: int, dp: float) -> bool:
+        """The hold test (MODEL.md section 3) of embolus ``e`` in network vessel ``v`` against the drop ``dp`` (Pa)."""
+        a = float(self.sim._emb.a[e])
+        r = float(self.net.radius_mm[v]) * MM
+        if a < r:
+            return False
+        par = self.sim._prep.params
+        return not par.deformable or is_held(a, r, dp, par.stiction, True)
+
+    def _drop(self, v: int, blocked: bool) -> float:
+        """The pressure drop over network vessel ``v`` (Pa): now, or as if ``v`` were blocked too."""
+        s = self.sol
+        if not blocked:
+            g = self.g_open()
+            g[v] = 0.0
+            s = network.solve(self.net, g, self.sim._flow.G[self.roots], mmhg_to_pa(self.solved_p), self.p_cap)
+        return abs(float(s.pressure[self.net.frm[v]] - s.pressure[self.net.to[v]]))
+
+    def g_open(self) -> np.ndarray:
+        """The network vessels' conductances, 0 where an embolus is held."""
+        return np.where(self.blocks > 0, 0.0, self.g_vessel)
+
+    def route(self, e: int, k: int) -> None:
+        """Send embolus ``e``, arriving at step ``k``, into the network: from the inlets by flow, or the named vessel."""
         net, flow = self.net, self.sol.flow
         if self.inlet is None:
             cand = self.inlet_vessels
             at = np.where(np.isin(net.frm[cand], net.inlets), net.frm[cand], net.to[cand])
             v = self._pick(cand, np.where(net.frm[cand] == at, flow[cand], -flow[cand]))
+            if v < 0:  # nothing flows in: it enters the first inlet vessel, where it waits
+                v = int(cand[0])
         else:
             v = self.inlet
-        a = float(self.sim._emb.a0[e])
-        par = self.sim._prep.params
-        seen = 0
-        while v >= 0 and self.outlet[v] < 0:
-            r = float(net.radius_mm[v]) * MM
-            if a >= r and (not par.deformable or is_held(a, r, self._drop_blocked(v), par.stiction, True)):
-                self.skipped += 1
-            node = net.to[v] if flow[v] >= 0.0 else net.frm[v]
-            cand = self.incident[node]
-            cand = cand[cand != v]
-            v = self._pick(cand, self._outflow(node, cand))
-            seen += 1
-            if seen > 4 * net.n_vessels:  # flows on a loop cannot circulate; a guard against rounding
-                v = -1
-        if v < 0:  # nothing flows on (every tree blocked): it enters the first territory, blocked as it is
-            v = int(np.flatnonzero(self.outlet >= 0)[0])
-        self.sim._emb.entry[e] = self.roots[self.outlet[v]]
+        self.sim._emb.a[e] = self.sim._emb.a0[e]
+        self._walk(e, v, k, True, new=True)
 
-    def _drop_blocked(self, v: int) -> float:
-        """The pressure drop over network vessel ``v`` with ``v`` blocked, Pa."""
-        g = self.g_vessel.copy()
-        g[v] = 0.0
-        sim = self.sim
-        s = network.solve(self.net, g, sim._flow.G[self.roots], mmhg_to_pa(self.solved_p), self.p_cap)
-        return abs(float(s.pressure[self.net.frm[v]] - s.pressure[self.net.to[v]]))
+    def _walk(self, e: int, v: int, k: int, entering: bool, new: bool) -> None:
+        """Embolus ``e`` in vessel ``v`` travels with the signed flows until a territory takes it, a
+        vessel holds it, or it meets a vessel without flow (where it waits)."""
+        net = self.net
+        seen = 0
+        while self.outlet[v] < 0:
+            if entering and self._held_in(e, v, self._drop(v, False)):
+                self._hold(e, v, k, new)
+                return
+            entering = True
+            q = self.sol.flow[v]
+            w = -1
+            if q != 0.0 and seen <= 4 * net.n_vessels:  # flows cannot circulate on a loop: a guard against rounding
+                node = net.to[v] if q > 0.0 else net.frm[v]
+                cand = self.incident[node]
+                cand = cand[cand != v]
+                w = self._pick(cand, self._outflow(node, cand))
+            if w < 0:
+                self._wait(e, v, new)
+                return
+            v = w
+            seen += 1
+        self._enter(e, self.roots[self.outlet[v]], new)
+
+    def _enter(self, e: int, root: int, new: bool) -> None:
+        emb, c = self.sim._emb, self.sim._c
+        emb.entry[e] = root
+        if new:
+            return  # the engine admits it at its arrival
+        emb.status[e] = engine.NEW
+        emb.pos[e] = root
+        self.entered_at[e] = int(self.sim._c[engine.K])
+        if e in self.a2_before:  # the engine dissolves it in this step
+            emb.a2[e] = self.a2_before.pop(e)
+        n = int(c[engine.N_ACTIVE])
+        j = int(np.searchsorted(emb.active[:n], e))
+        emb.active[j + 1:n + 1] = emb.active[j:n].copy()
+        emb.active[j] = e
+        c[engine.N_ACTIVE] = n + 1
+
+    def _wait(self, e: int, v: int, new: bool) -> None:
+        if new:
+            self.sim._emb.entry[e] = -1
+            self.sim._c[engine.IN_TREE] += 1
+        self.outside[e] = (v, False)
+
+    def _hold(self, e: int, v: int, k: int, new: bool) -> None:
+        c = self.sim._c
+        if new:
+            self.sim._emb.entry[e] = -1
+            c[engine.IN_TREE] += 1
+        c[engine.HELD_N] += 1
+        self.outside[e] = (v, True)
+        self.blocks[v] += 1
+        if self.blocks[v] == 1:
+            self.since[v] = k
+            self.solve(k)
+
+    def _release(self, e: int, k: int) -> int:
+        """Embolus ``e`` no longer blocks its network vessel; returns the vessel."""
+        v, blocking = self.outside.pop(e)
+        if blocking:
+            self.sim._c[engine.HELD_N] -= 1
+            self.blocks[v] -= 1
+            if self.blocks[v] == 0:
+                if k > self.since[v]:
+                    self.intervals.append((v, self.since[v], k))
+                self.solve(k)
+        return v
+
+    def network_step(self, k: int) -> None:
+        """Dissolution and movement (MODEL.md section 5) of the emboli in network vessels, before step ``k``."""
+        emb, c, par = self.sim._emb, self.sim._c, self.sim._prep.params
+        dt = par.dt
+        for e in sorted(self.outside):
+            age = (k - emb.arrival[e]) * dt
+            if par.deformed:
+                v, blocking = self.outside[e]
+                x = aspect_ratio(float(emb.a[e]), float(self.net.radius_mm[v]) * MM) if blocking and par.deformable else 0.0
+                self.a2_before[e] = float(emb.a2[e])
+                if k > emb.arrival[e]:
+                    emb.a2[e] = dissolve_step(float(emb.a2[e]), x, dt, par.m0, par.m26)
+                gone = not emb.a2[e] > 0.0
+                if not gone:
+                    emb.a[e] = np.sqrt(emb.a2[e])
+            else:
+                gone = age >= emb.life[e]
+                if not gone:
+                    emb.a[e] = radius_at_age(float(emb.a0[e]), age, float(emb.life[e]))
+            if gone:
+                self._release(e, k)
+                emb.status[e] = engine.DISSOLVED
+                c[engine.DISSOLVED_N] += 1
+                c[engine.IN_TREE] -= 1
+        for e in sorted(self.outside):
+            v, blocking = self.outside[e]
+            if blocking and self._held_in(e, v, self._drop(v, True)):
+                continue
+            self._release(e, k)
+            self._walk(e, v, k, False, new=False)
+        self.a2_before.clear()
+
+    def blockages(self, steps: int) -> np.ndarray:
+        """(network vessel, first step, end step) of every blockage of a network vessel, open ones closed at ``steps``."""
+        iv = list(self.intervals)
+        iv += [(v, int(self.since[v]), steps) for v in np.flatnonzero(self.blocks > 0) if steps > self.since[v]]
+        return np.array(iv, dtype=np.int64).reshape(-1, 3)
+
+    def cut_off(self, steps: int) -> np.ndarray:
+        """(territory root, first step, end step) of every time a territory received no flow from the network
+        although its root was open: no inlet reached it. Its terminals had no flow then."""
+        flow = self.flows(steps)[0][:, [t.vessel for t in self.net.territories]]
+        out = []
+        for t in range(flow.shape[1]):
+            dead = np.concatenate(([False], ~(flow[:, t] > 0.0), [False])).astype(np.int8)
+            edges = np.flatnonzero(np.diff(dead))
+            out += [(int(self.roots[t]), int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+        return np.array(out, dtype=np.int64).reshape(-1, 3)
 
     # the loop
     def run(self, target: int, progress) -> None:
@@ -153,18 +272,22 @@ class NetworkRun:
         while c[engine.K] < target and not sim.idle:
             k = int(c[engine.K])
             if c[engine.RESUME] == 0:  # a step begins
-                k_stop = min(target, k + 1 if self.varying else k + sim.CHUNK)
+                k_stop = min(target, k + 1 if self.varying or self.outside else k + sim.CHUNK)
                 sim._reserve(k_stop)
                 self.reserve(k_stop)
                 if self.sol is None or not np.array_equal(self.p_mmhg[k], self.solved_p):
                     self.solve(k)
+                if self.outside:
+                    self.network_step(k)
                 nxt = int(c[engine.NEXT])
                 m = emb.arrival.shape[0]
                 while nxt < m and emb.arrival[nxt] == k:
-                    self.route(nxt)
+                    self.route(nxt, k)
                     nxt += 1
                 if nxt < m:
                     k_stop = min(k_stop, max(int(emb.arrival[nxt]), k + 1))
+                if self.outside:
+                    k_stop = min(k_stop, k + 1)
             else:
                 k_stop = k + 1
             code = sim._engine(k_stop)
@@ -174,11 +297,6 @@ class NetworkRun:
                 self.solve(int(c[engine.K]))
             elif code == engine.STOPPED and progress is not None:
                 progress(int(c[engine.K]), target)
-        if self.skipped:
-            warnings.warn(f"{self.skipped} emboli would have been held in a network vessel that roots no territory; "
-                          "holds there are not modelled yet, so they passed on (docs/anatomy.md)", NetworkHoldSkipped,
-                          stacklevel=3)
-            self.skipped = 0
 
     def flows(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
         """The flow in every network vessel (m^3/s) and every node's pressure (Pa) at the end of each step."""

@@ -303,6 +303,11 @@ class RunResult(Result):
                 data["tissue_ml"] = ("territory", np.asarray(an["tissue_ml"], dtype=float), {"long_name": "tissue volume", "units": "mL"})
                 data["terminal_territory"] = ("terminal", np.repeat(np.arange(names.shape[0]), an["counts"]),
                                               {"long_name": "territory of each terminal (index)", "units": "1"})
+                nb = an["network_blockages"]
+                data["network_blockage_vessel"] = ("network_blockage", np.array(an["vessel_ids"], dtype=str)[nb[:, 0]],
+                                                   {"long_name": "network vessel blocked"})
+                data["network_blockage_start"] = ("network_blockage", nb[:, 1], {"long_name": "first recorded step", "units": "step"})
+                data["network_blockage_end"] = ("network_blockage", nb[:, 2], {"long_name": "first step after", "units": "step"})
                 data["network_flow"] = (("time", "vessel"), an["flow"] * 1e6,
                                         {"long_name": "flow in each network vessel, signed from its 'from' node to its 'to' node",
                                          "units": "mL/s"})

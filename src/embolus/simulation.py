@@ -368,19 +368,30 @@ class Simulation:
             n_iv = engine.close_intervals(e.pos, e.status, e.active, n_act, self._flow.since.copy(), iv, n_iv, steps)
         iv = iv[:n_iv]
         iv = iv[np.lexsort((iv[:, 1], iv[:, 0]))]
+        no_flow = iv
+        if self._net is not None:  # a territory cut off from every inlet has no flow in any terminal
+            no_flow = np.concatenate((iv, self._net.cut_off(steps)))
+            no_flow = no_flow[np.lexsort((no_flow[:, 1], no_flow[:, 0]))]
         t = self.tree
         longest = np.zeros(t.n_terminals, dtype=np.int64)
         total = np.zeros(t.n_terminals, dtype=np.int64)
         engine.terminal_no_flow(
-            np.ascontiguousarray(iv[:, 0]), np.ascontiguousarray(iv[:, 1]), np.ascontiguousarray(iv[:, 2]),
+            np.ascontiguousarray(no_flow[:, 0]), np.ascontiguousarray(no_flow[:, 1]), np.ascontiguousarray(no_flow[:, 2]),
             t.parent, t.child_start, t.n_terminals_below, t.max_depth, max(t.max_children, 1), longest, total,
         )
         r = self._rec
+        anatomy = None if self._net is None else self._anatomy(steps)
+        fraction = r.blocked_fraction[:steps].copy()
+        if anatomy is not None:
+            cut = anatomy["cut"]
+            if cut.any():
+                anatomy["fraction"][cut] = 1.0
+                n_t = anatomy["counts"]
+                fraction = np.where(cut.any(axis=1), (anatomy["fraction"] * n_t).sum(axis=1) / n_t.sum(), fraction)
         out = engine.EngineOutput(
-            r.blocked_fraction[:steps].copy(), r.held[:steps].copy(), r.in_tree[:steps].copy(), longest, total,
+            fraction, r.held[:steps].copy(), r.in_tree[:steps].copy(), longest, total,
             int(c[engine.ENTERED]), int(c[engine.EXITED_N]), int(c[engine.DISSOLVED_N]), censored, iv,
         )
-        anatomy = None if self._net is None else self._anatomy(steps)
         return RunResult.from_engine(out, self.scenario, self.seed, self.member, e.arrival.copy(), __version__,
                                      pressure_mmhg=self._p_mmhg[:steps], tree=None if self._net is not None else t,
                                      anatomy=anatomy)
@@ -388,16 +399,20 @@ class Simulation:
     def _anatomy(self, steps: int) -> dict:
         """The per-territory records of a run on an anatomy (for :meth:`RunResult.from_engine`)."""
         net, f, e = self._net.net, self._forest, self._emb
+        flow = self._net.flows(steps)[0]
         n_in = int(self._c[engine.NEXT])
-        entry, status, arrival = e.entry[:n_in], e.status[:n_in], e.arrival[:n_in]
+        entry, status, arrival = e.entry[:n_in], e.status[:n_in], e.arrival[:n_in].copy()
+        for i, k in self._net.entered_at.items():
+            arrival[i] = k
         roots = f.roots
         return {
             "names": net.territory_names, "tissue_ml": [t.tissue_ml for t in net.territories],
             "counts": self.tree.n_terminals_below[roots], "fraction": f.fraction[:steps].copy(), "held": f.held[:steps].copy(),
-            "in_tree": f.in_tree[:steps].copy(), "arrivals": [arrival[entry == r] for r in roots],
+            "in_tree": f.in_tree[:steps].copy(), "arrivals": [np.sort(arrival[entry == r]) for r in roots],
             "exited": [int(np.count_nonzero((entry == r) & (status == engine.EXITED))) for r in roots],
             "dissolved": [int(np.count_nonzero((entry == r) & (status == engine.DISSOLVED))) for r in roots],
-            "vessel_ids": list(net.vessel_ids), "flow": self._net.flows(steps)[0],
+            "vessel_ids": list(net.vessel_ids), "flow": flow, "cut": ~(flow[:, [t.vessel for t in net.territories]] > 0.0),
+            "network_blockages": self._net.blockages(steps),
         }
 
     def __repr__(self) -> str:
