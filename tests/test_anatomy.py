@@ -348,3 +348,15 @@ def test_a_bubble_in_a_network_vessel_goes_on_once_it_fits_and_the_flow_returns(
     ter = r.summary["territories"]["L_ACA"]
     assert ter["entered"] == 1 and ter["t_last_arrival_s"] == end
     assert r.summary["entered"] == 1 and r.summary["exited"] + r.summary["dissolved"] == 1
+
+
+def test_an_emboli_file_may_name_each_embolus_inlet(tmp_path):
+    path = tmp_path / "with_inlet.csv"
+    path.write_text("time_s,radius_mm,inlet\n1,0.2,R_M1\n2,0.2,L_P2\n3,0.2,aorta\n4,0.2,R_M1\n")
+    sc = embolus.Scenario(anatomy="willis", terminal_radius=SMALL, emboli=str(path), deformable=False, t_max=30.0)
+    ter = embolus.simulate(sc, seed=1).summary["territories"]
+    assert ter["R_MCA"]["entered"] >= 2 and ter["L_PCA"]["entered"] >= 1
+    assert sum(t["entered"] for t in ter.values()) == 4
+    path.write_text("time_s,radius_mm,inlet\n1,0.2,R_M1\n2,0.2,L_M9\n")
+    with pytest.raises(InvalidValue, match=r"line 3, column inlet: 'L_M9'"):
+        embolus.Scenario(anatomy="willis", emboli=str(path))

@@ -147,6 +147,31 @@ def _emboli(name, path, _stamp):
 
 
 @functools.lru_cache(maxsize=16)
+def _inlets(name, path, _stamp):
+    table = _Table(name, path)
+    if not table.has("inlet"):
+        return None, table
+    text = table.frame["inlet"].str.strip()
+    empty = (text == "").to_numpy()
+    if empty.any():
+        table.fail(int(np.flatnonzero(empty)[0]), "inlet", "empty: name a vessel, or 'aorta'")
+    return tuple(text.tolist()), table
+
+
+def load_emboli_inlets(path: str, name: str = "emboli", allowed=None) -> tuple | None:
+    """The optional ``inlet`` column of an emboli file (where each embolus enters an anatomy); None without one.
+
+    ``allowed`` (names) refuses any other name, naming the line.
+    """
+    inlets, table = _inlets(name, path, _stamp(path))
+    if inlets is not None and allowed is not None:
+        for row, value in enumerate(inlets):
+            if value not in allowed:
+                table.fail(row, "inlet", f"{value!r}: no such vessel; give 'aorta' or one of {', '.join(allowed[1:])}")
+    return inlets
+
+
+@functools.lru_cache(maxsize=16)
 def _sizes(name, path, _stamp):
     return _Table(name, path).radii_mm()
 

@@ -39,6 +39,14 @@ class NetworkRun:
         self.roots = np.arange(1, n_t + 1, dtype=np.int64)
         self.tree_node = np.array([net.frm[t.vessel] for t in net.territories], dtype=np.int64)
         self.inlet = None if sc.inlet in (None, "aorta") else net.vessel_index(sc.inlet)
+        # per embolus, where it enters (-1: the scenario's inlet; -2: the aorta): a measured file's inlet column
+        self.inlet_of = np.full(sim._emb.arrival.shape[0], -1, dtype=np.int64)
+        if sc.emboli is not None and sim._emb.arrival.shape[0]:
+            from .inputs import load_emboli_inlets
+
+            names = load_emboli_inlets(sc.emboli)
+            if names is not None:
+                self.inlet_of[:] = [-2 if x == "aorta" else net.vessel_index(x) for x in names]
         self.inlet_vessels = net.inlet_vessels()
         self.p_cap = sim._prep.params.p_cap
         self.varying = (sc.pressure_trace is not None or sc.pulse_amplitude > 0.0
@@ -133,14 +141,16 @@ class NetworkRun:
     def route(self, e: int, k: int) -> None:
         """Send embolus ``e``, arriving at step ``k``, into the network: from the inlets by flow, or the named vessel."""
         net, flow = self.net, self.sol.flow
-        if self.inlet is None:
+        own = int(self.inlet_of[e])
+        inlet = self.inlet if own == -1 else (None if own == -2 else own)
+        if inlet is None:
             cand = self.inlet_vessels
             at = np.where(np.isin(net.frm[cand], net.inlets), net.frm[cand], net.to[cand])
             v = self._pick(cand, np.where(net.frm[cand] == at, flow[cand], -flow[cand]))
             if v < 0:  # nothing flows in: it enters the first inlet vessel, where it waits
                 v = int(cand[0])
         else:
-            v = self.inlet
+            v = inlet
         self.sim._emb.a[e] = self.sim._emb.a0[e]
         self._walk(e, v, k, True, new=True)
 

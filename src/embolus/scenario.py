@@ -282,6 +282,10 @@ class Scenario:
         if inlet != "aorta":
             net.vessel_index(inlet)
         set_(self, "inlet", inlet)
+        if self.emboli is not None:
+            from .inputs import load_emboli_inlets
+
+            load_emboli_inlets(self.emboli, allowed=("aorta",) + net.vessel_ids)
         if self.angles == "embedded":
             raise InvalidValue("angles = 'embedded': not available with an anatomy; give angles = 'uniform' (the default)")
 

@@ -264,6 +264,8 @@ class Simulation:
         a0 = radii * MM
         arrival = steps_at_or_after(times, self.scenario.dt)
         old = self._emb
+        if self._net is not None:  # they enter at the scenario's inlet
+            self._net.inlet_of = np.insert(self._net.inlet_of, at, -1)
         self._time_s = np.insert(self._time_s, at, times)
         self._emb = engine.Emboli(
             np.insert(old.arrival, at, arrival), np.insert(old.a0, at, a0), np.insert(old.life, at, lifetime(a0, self._prep.m_si)),
