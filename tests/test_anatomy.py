@@ -360,3 +360,24 @@ def test_an_emboli_file_may_name_each_embolus_inlet(tmp_path):
     path.write_text("time_s,radius_mm,inlet\n1,0.2,R_M1\n2,0.2,L_M9\n")
     with pytest.raises(InvalidValue, match=r"line 3, column inlet: 'L_M9'"):
         embolus.Scenario(anatomy="willis", emboli=str(path))
+
+
+def test_figure_8_draws_the_variants_the_lodge_and_the_measured_case(tmp_path, monkeypatch):
+    import xarray as xr
+
+    from embolus import figures
+    from embolus.cli import main
+
+    monkeypatch.setattr(figures, "BRAIN_QUICK", (2, 0.1))
+    assert main(["figure", "8", "--quick", "--out", str(tmp_path), "--workers", "1", "--quiet"]) == 0
+    assert (tmp_path / "figure8.png").stat().st_size > 20_000
+    with xr.open_dataset(tmp_path / "figure8.nc") as ds:
+        assert ds["tissue_mean"].shape == (len(network.VARIANTS), 6)
+        assert np.all(ds["tissue_mean"].values >= 0) and ds["tissue_mean"].values.sum() > 0
+        q = ds["comm_flow"]
+        complete, no_acoa = q.sel(case="complete"), q.sel(case="no-acoa")
+        assert np.all(np.isnan(no_acoa.sel(comm="ACoA").values))
+        assert abs(float(complete.sel(comm="ACoA").values[0])) < 1e-9 and float(complete.sel(comm="ACoA").values[-1]) > 0
+        m = ds["measured_mean"]
+        assert float(m.sel(territory="L_MCA").sum()) > 0 and float(m.drop_sel(territory="L_MCA").sum()) == 0.0
+    assert main(["plot", str(tmp_path / "figure8.nc"), "--out", str(tmp_path / "again.png")]) == 0

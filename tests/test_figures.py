@@ -100,8 +100,8 @@ def test_plot_redraws_a_figure_and_any_file(figure_dir, tmp_path, capsys):
 
 
 def test_figure_bad_input(capsys, tmp_path):
-    assert main(["figure", "8", "--out", str(tmp_path)]) == 2
-    assert "3, 4, 5, 6, 7" in capsys.readouterr().err
+    assert main(["figure", "9", "--out", str(tmp_path)]) == 2
+    assert "3, 4, 5, 6, 7, 8" in capsys.readouterr().err
 
 
 def test_kymograph_image_is_exactly_each_terminals_no_flow():

@@ -315,7 +315,7 @@ def build_parser() -> Parser:
 
     fig = sub.add_parser("figure", help="reproduce one of the paper's figures 3 to 7",
                          description="Reproduce figure N of the paper: PNG, PDF and the plotted data as NetCDF.")
-    fig.add_argument("number", type=number(int, "figure"), metavar="N", help="3, 4, 5, 6 or 7")
+    fig.add_argument("number", type=number(int, "figure"), metavar="N", help="3, 4, 5, 6, 7 or 8 (the brain, docs/anatomy.md)")
     fig.add_argument("--out", required=True, metavar="DIR", help="folder for the figure and its data")
     fig.add_argument("--quick", action="store_true", help="small ensembles and grids: a preview in under 2 minutes")
     fig.add_argument("--seed", type=number(int, "--seed"), default=2013, metavar="N", help="random seed (default 2013)")

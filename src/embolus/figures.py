@@ -1,4 +1,4 @@
-"""The paper's figures 3 to 7 from one call: ``embolus figure N --out DIR``.
+"""The paper's figures 3 to 7, and figure 8 (the brain), from one call: ``embolus figure N --out DIR``.
 
 Each figure is a list of ensembles (time-series panels) and sweeps (maps) over the
 scenarios of MODEL.md section 7. Their data go to ``DIR/data/`` as they finish (an
@@ -50,7 +50,14 @@ class Panel(NamedTuple):
 
 
 def spec(n: int, angles: str = "uniform") -> dict:
-    """The ensembles and maps of figure n; ``angles`` is the reading of the bifurcation angles (MODEL.md section 4)."""
+    """The ensembles and maps of figure n; ``angles`` is the reading of the bifurcation angles (MODEL.md section 4).
+
+    Figure 8 (the brain) has its own scenarios (:func:`brain_spec`); here it gives only its caption.
+    """
+    if n == 8:
+        if angles != "uniform":
+            raise InvalidValue(f"angles = {angles!r}: figure 8 runs on an anatomy, which takes the uniform angles only")
+        return {"caption": "The Circle of Willis", "series": [], "maps": []}
     a0 = PAPER.replace(buoyancy=0.0, angles=angles)
     a1 = PAPER.replace(buoyancy=1.0, angles=angles)
     figures = {
@@ -72,7 +79,7 @@ def spec(n: int, angles: str = "uniform") -> dict:
             "maps": [Panel("air", a1), Panel("20 times more soluble", a1.replace(solubility=20.0))]},
     }
     if n not in figures:
-        raise InvalidValue(f"figure = {n!r}: must be one of 3, 4, 5, 6, 7")
+        raise InvalidValue(f"figure = {n!r}: must be one of 3, 4, 5, 6, 7, 8")
     if angles != "uniform":
         figures[n]["caption"] += f", {angles} bifurcation angles"
     return figures[n]
@@ -114,6 +121,8 @@ def make(n: int, out, *, quick: bool = False, seed: int = 2013, angles: str = "u
         raise InvalidValue(f"out = {str(out)!r}: cannot be written ({exc.strerror})") from None
     size = QUICK if quick else FULL
     say = log or (lambda text: None)
+    if n == 8:
+        return _figure8(out, quick, seed, workers, client, progress, say)
     data = {}
     for i, panel in enumerate(fig_spec["series"]):
         path = out / "data" / f"{_key('ensemble', panel.scenario, members=size.members, seed=seed)}.nc"
@@ -151,3 +160,90 @@ def make(n: int, out, *, quick: bool = False, seed: int = 2013, angles: str = "u
     write_netcdf(fig_ds, out / f"{name}.nc")
     paths = save(draw(fig_ds), out / name)
     return [*paths, str(out / f"{name}.nc")]
+
+
+# ---- figure 8: the brain ---------------------------------------------------------------------------------
+
+#: (members per ensemble, terminal radius of the territory trees in mm: None is the paper's 9.84 um)
+BRAIN_FULL = (100, None)
+BRAIN_QUICK = (4, 0.05)
+#: the example measured case of panel (c), and the large bubble of panel (b)
+MEASURED = Path(__file__).resolve().parents[2] / "examples" / "emboli.csv"
+BIG_BUBBLE_MM = 1.6
+COMMUNICATING = ("ACoA", "L_PCoA", "R_PCoA")
+
+
+def brain_spec(quick: bool) -> dict:
+    """The scenarios of figure 8: (a) the paper's shower at the aorta on each variant, (b) a large rigid
+    bubble lodging in the left M1 (complete against no-acoa), (c) the example measured case at L_M1."""
+    from .network import VARIANTS
+
+    members, terminal = BRAIN_QUICK if quick else BRAIN_FULL
+    base = PAPER.replace(anatomy="willis", terminal_radius=terminal)
+    return {
+        "members": members,
+        "variants": [(v, base.replace(variant=v)) for v in VARIANTS],
+        "lodge": [(v, base.replace(variant=v, deformable=False, t_max=300.0, inlet="L_M1")) for v in ("complete", "no-acoa")],
+        "measured": base.replace(emboli=str(MEASURED), inlet="L_M1") if MEASURED.is_file() else None,
+    }
+
+
+def _figure8(out: Path, quick: bool, seed: int, workers, client, progress, say):
+    from .inputs import check_path
+    from .network import willis
+    from .simulation import Simulation
+
+    sp = brain_spec(quick)
+    members = sp["members"]
+    names = willis().territory_names
+    keys = [f"{t * 60:g}" for t in PAPER.thresholds]
+    mean = np.zeros((len(sp["variants"]), len(names)))
+    err = np.zeros_like(mean)
+    for i, (variant, scenario) in enumerate(sp["variants"]):
+        path = out / "data" / f"{_key('ensemble', scenario, members=members, seed=seed)}.nc"
+        say(f"figure 8: ensemble of {members} on the {variant} Circle of Willis")
+        ds = _cached(path, EnsembleResult, lambda p: run_ensemble(scenario, members, seed, workers=workers, client=client,
+                                                   output=p, resume=True, progress=progress))
+        j = list(ds["threshold"].values).index(600.0)
+        x = ds["territory_tissue_ml"].values[:, :, j]
+        mean[i] = x.mean(axis=0)
+        err[i] = x.std(axis=0, ddof=1) / np.sqrt(x.shape[0]) if x.shape[0] > 1 else 0.0
+    lodge = []
+    for variant, scenario in sp["lodge"]:
+        say(f"figure 8: a {BIG_BUBBLE_MM:g} mm rigid bubble lodging in the left M1 ({variant})")
+        r = Simulation(scenario, seed=seed, shower=False).add_emboli([30.0], [BIG_BUBBLE_MM]).finish().result()
+        net = scenario.network()
+        q = r.dataset["network_flow"]
+        lodge.append(np.column_stack([q.sel(vessel=v).values if v in net.vessel_ids else np.full(q.sizes["time"], np.nan)
+                                      for v in COMMUNICATING]))
+    steps = max(x.shape[0] for x in lodge)
+    lodge = np.stack([np.pad(x, ((0, steps - x.shape[0]), (0, 0)), mode="edge") for x in lodge])
+    data = {
+        "tissue_mean": (("variant", "territory"), mean, {"units": "mL", "long_name": "tissue without flow for >= 10 min, mean"}),
+        "tissue_stderr": (("variant", "territory"), err, {"units": "mL"}),
+        "comm_flow": (("case", "time_b", "comm"), lodge, {"units": "mL/s", "long_name": "flow, signed from 'from' to 'to'"}),
+        "time_b": ("time_b", np.arange(steps) * PAPER.dt, {"units": "s"}),
+    }
+    coords = {"variant": [v for v, _ in sp["variants"]], "territory": names, "case": [v for v, _ in sp["lodge"]],
+              "comm": list(COMMUNICATING), "threshold": [float(k) for k in keys]}
+    if sp["measured"] is not None:
+        check_path("emboli", sp["measured"].emboli)
+        sc = sp["measured"]
+        path = out / "data" / f"{_key('ensemble', sc, members=members, seed=seed)}.nc"
+        say(f"figure 8: ensemble of {members} of the example measured case entering at L_M1")
+        ds = _cached(path, EnsembleResult, lambda p: run_ensemble(sc, members, seed, workers=workers, client=client,
+                                                   output=p, resume=True, progress=progress))
+        x = ds["territory_tissue_ml"].values
+        data["measured_mean"] = (("territory", "threshold"), x.mean(axis=0), {"units": "mL"})
+        data["measured_stderr"] = (("territory", "threshold"), x.std(axis=0, ddof=1) / np.sqrt(x.shape[0])
+                                   if x.shape[0] > 1 else np.zeros(x.shape[1:]), {"units": "mL"})
+    fig_ds = xr.Dataset(data, coords=coords)
+    fig_ds.attrs = provenance(
+        "embolus figure 8", seed, caption="The Circle of Willis: tissue at risk per territory, collateral flow, a measured case",
+        quick=int(quick), series_labels=[], series_scenarios=[], map_labels=[], map_scenarios=[],
+        members={"series": members, "maps": 0}, angles="uniform",
+        scenarios=[sc.to_dict() for _, sc in sp["variants"]], big_bubble_mm=BIG_BUBBLE_MM,
+    )
+    write_netcdf(fig_ds, out / "figure8.nc")
+    paths = save(draw(fig_ds), out / "figure8")
+    return [*paths, str(out / "figure8.nc")]

@@ -438,10 +438,60 @@ def run_figure(ds):
     return fig
 
 
+def brain_figure(ds):
+    """Figure 8 from its data: (a) tissue without flow for 10 min per territory and variant, (b) flow in the
+    communicating arteries as a large bubble lodges in the left M1, (c) the measured case at L_M1."""
+    members = json.loads(ds.attrs["members"])["series"]
+    has_c = "measured_mean" in ds
+    fig = new_figure(figsize=(11.0, 7.6 if has_c else 4.2), layout="constrained")
+    grid = fig.add_gridspec(2 if has_c else 1, 2)
+    ax = fig.add_subplot(grid[0, :] if not has_c else grid[0, :])
+    variants = [str(v) for v in ds["variant"].values]
+    names = [str(t) for t in ds["territory"].values]
+    width = 0.8 / len(variants)
+    x = np.arange(len(names))
+    for i, v in enumerate(variants):
+        ax.bar(x + (i - (len(variants) - 1) / 2) * width, ds["tissue_mean"].values[i], width,
+               yerr=ds["tissue_stderr"].values[i], label=v, capsize=1.5)
+    ax.set_xticks(x, names)
+    ax.set_ylabel("tissue without flow >= 10 min (mL)")
+    ax.set_title(f"(a) the paper's shower at the aorta, each variant: means of {members} runs, standard errors", loc="left")
+    legend_outside(ax)
+    ax = fig.add_subplot(grid[1, 0]) if has_c else None
+    if ax is None:
+        return fig
+    t = ds["time_b"].values / 60.0
+    styles = {"complete": "-", "no-acoa": "--"}
+    for c, case in enumerate(ds["case"].values):
+        for j, vessel in enumerate(ds["comm"].values):
+            q = ds["comm_flow"].values[c, :, j]
+            if np.all(np.isnan(q)):
+                continue
+            ax.plot(t, q, styles.get(str(case), "-"), color=f"C{j}", label=f"{vessel}, {case}")
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.set_xlabel("time (min)")
+    ax.set_ylabel("flow (mL/s; + from 'from' to 'to')")
+    ax.set_title(f"(b) a {float(ds.attrs['big_bubble_mm']):g} mm rigid bubble lodges in L_M1 at 0.5 min", loc="left")
+    ax.legend(fontsize="x-small")
+    ax = fig.add_subplot(grid[1, 1])
+    th = ds["threshold"].values
+    for j, s in enumerate(th):
+        ax.bar(x + (j - (len(th) - 1) / 2) * 0.25, ds["measured_mean"].values[:, j], 0.25,
+               yerr=ds["measured_stderr"].values[:, j], label=threshold_label(float(s)), capsize=1.5)
+    ax.set_xticks(x, names)
+    ax.set_ylabel("tissue without flow (mL)")
+    ax.set_title(f"(c) the example measured emboli entering at L_M1: {members} runs", loc="left")
+    ax.legend(fontsize="x-small")
+    _label(fig, f"embolus figure 8, seed {ds.attrs['seed']}{', quick' if str(ds.attrs.get('quick')) == '1' else ''}")
+    return fig
+
+
 @styled
 def figure_from_data(ds, *, log: bool = False):
     """One of the paper's figures from its saved data (``figureN.nc``, written by :func:`embolus.figures.make`)."""
     n = int(ds.attrs["title"].split()[-1])
+    if "tissue_mean" in ds:
+        return brain_figure(ds)
     series_labels = json.loads(ds.attrs["series_labels"])
     map_labels = json.loads(ds.attrs["map_labels"])
     members = json.loads(ds.attrs["members"])
