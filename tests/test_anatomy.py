@@ -381,3 +381,38 @@ def test_figure_8_draws_the_variants_the_lodge_and_the_measured_case(tmp_path, m
         m = ds["measured_mean"]
         assert float(m.sel(territory="L_MCA").sum()) > 0 and float(m.drop_sel(territory="L_MCA").sum()) == 0.0
     assert main(["plot", str(tmp_path / "figure8.nc"), "--out", str(tmp_path / "again.png")]) == 0
+
+
+def test_run_plots_and_vtk_of_a_brain(tmp_path, capsys):
+    from embolus.cli import main
+
+    out = tmp_path / "run.nc"
+    args = ["run", "--anatomy", "willis", "--terminal-radius", "0.1", "--n-emboli", "30", "--rigid", "--seed", "2", "--quiet"]
+    assert main(args + ["--output", str(out), "--plot", str(tmp_path / "pics")]) == 0
+    text = capsys.readouterr().out
+    assert "tissue at risk" in text and "L_MCA" in text and "brain" in text
+    assert (tmp_path / "pics" / "territories.png").stat().st_size > 10_000
+    pytest.importorskip("pyvista")
+    import pyvista
+
+    assert main(["export-vtk", str(out), "--out", str(tmp_path / "brain.vtp")]) == 0
+    mesh = pyvista.read(str(tmp_path / "brain.vtp"))
+    terr = np.asarray(mesh.cell_data["territory"])
+    assert terr[0] == -1 and set(terr[1:].tolist()) == set(range(6))
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--anatomy", "willis", "--variant", "no-circle"], "variant = 'no-circle'"),
+    (["--anatomy", "willis", "--inlet", "L_M7"], "inlet = 'L_M7'"),
+    (["--anatomy", "willis", "--tree", "x.csv"], "--anatomy and --tree"),
+    (["--anatomy", "willis", "--terminal-radius", "-1"], "terminal_radius = -1"),
+    (["--anatomy", "willis", "--terminal-radius", "abc"], "--terminal-radius = 'abc'"),
+    (["--inlet", "L_M1"], "inlet = 'L_M1': only used with an anatomy"),
+    (["--anatomy", "willis", "--angles", "embedded"], "angles = 'embedded'"),
+])
+def test_every_bad_anatomy_option_exits_2_with_one_line(argv, words, capsys):
+    from embolus.cli import main
+
+    assert main(["run", "--quiet", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("embolus: error:") and words in err[0], err

@@ -442,7 +442,8 @@ def cmd_run(args) -> int:
     seed = new_seed() if args.seed is None else check_seed(args.seed)
     check_range("member", args.member)
     scenario.check_resources()
-    check_apart([("--output", args.output), *plot_files("--plot", args.plot, RUN_PICTURES)], input_files(args, scenario))
+    check_apart([("--output", args.output), *plot_files("--plot", args.plot, RUN_PICTURES + ("territories",))],
+                input_files(args, scenario))
     if args.output:
         check_output_path(args.output)
     if args.plot:
@@ -477,7 +478,11 @@ def draw_run(result, tree, folder) -> list[str]:
         plots.save(plots.run_timeseries(result), tmp / "timeseries")
         plots.save(plots.kymograph(result, tree), tmp / "kymograph")
         plots.save(plots.longest_histogram(result.longest_no_flow, result.scenario.thresholds), tmp / "longest_no_flow")
-    return [os.path.join(folder, f"{stem}.png") for stem in RUN_PICTURES]
+        stems = list(RUN_PICTURES)
+        if "territories" in result.summary:
+            plots.save(plots.territory_timeseries(result), tmp / "territories")
+            stems.append("territories")
+    return [os.path.join(folder, f"{stem}.png") for stem in stems]
 
 
 def draw_ensemble(result, folder) -> list[str]:

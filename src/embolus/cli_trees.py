@@ -57,7 +57,8 @@ def register(sub) -> None:
     plot.set_defaults(handler=cmd_plot_tree)
 
 
-TREE_KEYS = ("levels", "root_radius", "gamma", "length_ratio", "viscosity", "tree", "up", "dt")
+TREE_KEYS = ("levels", "root_radius", "gamma", "length_ratio", "viscosity", "tree", "up", "dt", "anatomy", "variant",
+             "terminal_radius")
 
 
 def recorded_tree(run_path, recorded) -> str:
@@ -108,7 +109,12 @@ def load_run(run_path, tree_path=None):
         what = repr(tree_path) if tree_path else "the recorded tree"
         raise UsageError(f"--tree = {what}: has {tree.n_terminals} terminals, but {str(run_path)!r} was run on a tree with "
                          f"{n_terminals}")
-    return scenario, tree, vessel_outputs(tree, intervals, scenario.dt)
+    outputs = vessel_outputs(tree, intervals, scenario.dt)
+    if scenario.anatomy is not None:
+        from .network import territory_of_vessel
+
+        outputs["territory"] = territory_of_vessel(tree, len(scenario.network().territories))
+    return scenario, tree, outputs
 
 
 def cmd_make_tree(args) -> int:

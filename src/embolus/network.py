@@ -538,6 +538,22 @@ def forest(trees: list[Tree], lengths_mm) -> Tree:
     return Tree(parent.astype(np.int32), child_start, radius[order], length[order], trees[0].viscosity)
 
 
+def territory_of_vessel(tree: Tree, n_territories: int) -> np.ndarray:
+    """The territory (index) of every vessel of a :func:`forest`; -1 for its virtual root.
+
+    Examples
+    --------
+    >>> territory_of_vessel(forest([symmetric_tree(2), symmetric_tree(1)], [5.0, 5.0]), 2).tolist()
+    [-1, 0, 1, 0, 0]
+    """
+    t = np.full(tree.n_vessels, -1, dtype=np.int64)
+    t[1:n_territories + 1] = np.arange(n_territories)
+    rest = slice(n_territories + 1, None)
+    for _ in range(tree.max_depth):
+        t[rest] = t[tree.parent[rest]]
+    return t
+
+
 # ---- the exact solve ---------------------------------------------------------------------------------------
 
 class Solution(NamedTuple):

@@ -330,6 +330,37 @@ def run_timeseries(result):
 
 
 @styled
+def territory_timeseries(result):
+    """Each territory's share of end arterioles without flow over time, and its tissue at risk (a run on an anatomy)."""
+    ds = result.dataset
+    s = result.summary
+    fig = new_figure(figsize=(11.0, 4.0), layout="constrained")
+    grid = fig.add_gridspec(1, 2, width_ratios=(1.6, 1.0))
+    ax = fig.add_subplot(grid[0, 0])
+    t = ds["time"].values / 60.0
+    for name in ds["territory"].values:
+        ax.plot(t, 100 * ds["territory_blocked_fraction"].sel(territory=name).values, label=str(name), lw=1.0)
+    ax.plot(t, 100 * ds["blocked_fraction"].values, color="k", lw=1.4, label="whole brain")
+    ax.set_xlabel("time (min)")
+    ax.set_ylabel("% of end arterioles with no flow")
+    ax.set_title("(a) blockage per territory", loc="left")
+    legend_outside(ax)
+    ax = fig.add_subplot(grid[0, 1])
+    names = list(s["territories"])
+    keys = list(s["tissue_ml_over_threshold"])
+    x = np.arange(len(names))
+    for j, key in enumerate(keys):
+        ax.bar(x + (j - (len(keys) - 1) / 2) * 0.25, [s["territories"][n]["tissue_ml_over_threshold"][key] for n in names],
+               0.25, label=threshold_label(float(key)))
+    ax.set_xticks(x, names, rotation=30)
+    ax.set_ylabel("tissue without flow (mL)")
+    ax.set_title("(b) tissue at risk", loc="left")
+    ax.legend(fontsize="x-small")
+    _label(fig, f"seed {s['seed']}, member {s['member']}")
+    return fig
+
+
+@styled
 def ensemble_timeseries(ds, pressure=None):
     """Ensemble mean of f(t) with its 95% band (1.96 standard errors) and the members' 2.5-97.5% range;
     the inlet pressure (``pressure``: (time_s, mmHg)) on a second axis when it varies."""

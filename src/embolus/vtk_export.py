@@ -17,7 +17,7 @@ from .units import MM
 from .validation import InvalidValue
 from .vessels import end_points
 
-UNITS = {"held_time": "s", "longest_no_flow": "s", "total_no_flow": "s", "blockages": ""}
+UNITS = {"held_time": "s", "longest_no_flow": "s", "total_no_flow": "s", "blockages": "", "territory": ""}
 
 
 def cell_name(name: str) -> str:
