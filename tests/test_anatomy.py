@@ -416,3 +416,25 @@ def test_every_bad_anatomy_option_exits_2_with_one_line(argv, words, capsys):
     assert main(["run", "--quiet", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("embolus: error:") and words in err[0], err
+
+
+def test_a_brain_run_in_chunks_forked_or_fed_later_gives_the_same_bits():
+    sc = embolus.Scenario(anatomy="willis", terminal_radius=SMALL, n_emboli=60, r_max=0.25, deformable=False, solubility=5.0)
+    whole = embolus.simulate(sc, seed=9)
+    sim = embolus.Simulation(sc, seed=9).advance(40.0)
+    twin = sim.fork()
+    a, b = sim.finish().result(), twin.finish().result()
+    for r in (a, b):
+        assert r.summary == whole.summary
+        for name in ("blocked_fraction", "territory_blocked_fraction", "network_flow", "longest_no_flow"):
+            np.testing.assert_array_equal(r.dataset[name].values, whole.dataset[name].values)
+    # the same emboli given one by one through add_emboli, each at its time
+    sim = embolus.Simulation(sc, seed=9)
+    fed = embolus.Simulation(sc, seed=9, shower=False)
+    prep = sim._prep
+    for t, a0 in zip(prep.time_s, prep.a0 / MM):
+        fed.advance(float(t))
+        fed.add_emboli([float(t)], [float(a0)])
+    r = fed.finish().result()
+    assert r.summary["territories"] == whole.summary["territories"]
+    np.testing.assert_array_equal(r.dataset["network_flow"].values, whole.dataset["network_flow"].values)
