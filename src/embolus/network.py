@@ -442,9 +442,16 @@ def narrowest_mm(net: Network, gamma: float = MURRAY_GAMMA, terminal_mm: float |
     return min(r for _, r in _sizes(net, gamma, length_ratio, viscosity, terminal_mm))
 
 
-@functools.lru_cache(maxsize=16)
 def _territory_tree(ter: Territory, radius_mm: float, length_mm: float, gamma: float, length_ratio: float,
                     viscosity: float, terminal_mm: float | None) -> Tree:
+    # territories with the same tree (left and right) share one build: the name and tissue are no part of it
+    return _tree_of(ter._replace(name="", vessel=-1, tissue_ml=0.0), radius_mm, length_mm, gamma, length_ratio, viscosity,
+                    terminal_mm)
+
+
+@functools.lru_cache(maxsize=16)
+def _tree_of(ter: Territory, radius_mm: float, length_mm: float, gamma: float, length_ratio: float,
+             viscosity: float, terminal_mm: float | None) -> Tree:
     if ter.kind == "file":
         from .treefile import load_cached
 
