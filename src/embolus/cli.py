@@ -420,7 +420,25 @@ def format_summary(scenario: Scenario, s: dict) -> str:
 
 
 def format_territories(s: dict) -> str:
-    """Per territory: emboli, peak blockage, and the tissue volume without flow for each threshold (mL)."""
+    """Per territory: emboli, peak blockage, and the tissue volume without flow for each threshold (mL).
+
+    Parameters
+    ----------
+    s : dict
+        A run's summary on an anatomy.
+
+    Returns
+    -------
+    str
+        A table, one line per territory and one for the whole brain.
+
+    Examples
+    --------
+    >>> t = {"tissue_ml": 10.0, "entered": 2, "peak_blocked_fraction": 0.01, "tissue_ml_over_threshold": {"600": 0.5}}
+    >>> s = {"territories": {"T": t}, "tissue_ml_over_threshold": {"600": 0.5}, "entered": 2, "peak_blocked_fraction": 0.01}
+    >>> print(format_territories(s).splitlines()[-1])
+    brain           10.0       2    1.00%         0.5
+    """
     keys = list(s["tissue_ml_over_threshold"])
     head = "".join(f"{'> ' + format(float(k) / 60, 'g') + ' min':>12}" for k in keys)
     lines = [f"tissue at risk (mL without flow for at least):", f"{'territory':<10}{'tissue mL':>10}{'emboli':>8}{'peak':>9}{head}"]
@@ -707,7 +725,24 @@ def format_table(table: dict, names) -> str:
 
 
 def format_territory_table(table: dict) -> str:
-    """Per territory: the mean tissue volume without flow for each threshold, mL, with its standard error."""
+    """Per territory: the mean tissue volume without flow for each threshold, mL, with its standard error.
+
+    Parameters
+    ----------
+    table : dict
+        An ensemble's table (:func:`embolus.results.scalar_table`) on an anatomy.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> m = {"entered": 2.0, "tissue_ml_over_threshold": {"600": 0.5}}
+    >>> table = {"mean": {**m, "territories": {"T": m}}, "stderr": {**m, "territories": {"T": m}}}
+    >>> format_territory_table(table).splitlines()[2].split()[:3]
+    ['T', '2.0', '0.5']
+    """
     mean, se = table["mean"], table["stderr"]
     keys = list(mean["tissue_ml_over_threshold"])
     head = "".join(f"{'> ' + format(float(k) / 60, 'g') + ' min (mL)':>22}" for k in keys)

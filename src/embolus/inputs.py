@@ -161,7 +161,31 @@ def _inlets(name, path, _stamp):
 def load_emboli_inlets(path: str, name: str = "emboli", allowed=None) -> tuple | None:
     """The optional ``inlet`` column of an emboli file (where each embolus enters an anatomy); None without one.
 
-    ``allowed`` (names) refuses any other name, naming the line.
+    Parameters
+    ----------
+    path : str
+        The emboli file (CSV, docs/clinical.md).
+    name : str
+        The parameter named in errors.
+    allowed : sequence of str or None
+        The names allowed (``"aorta"`` first, then the vessels); None: any.
+
+    Returns
+    -------
+    tuple of str or None
+
+    Raises
+    ------
+    InvalidValue
+        For an empty cell, or a name not in ``allowed``, naming the line.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> path = os.path.join(tempfile.mkdtemp(), "e.csv")
+    >>> _ = open(path, "w").write("time_s,radius_mm,inlet\\n1,0.1,L_M1\\n")
+    >>> load_emboli_inlets(path)
+    ('L_M1',)
     """
     inlets, table = _inlets(name, path, _stamp(path))
     if inlets is not None and allowed is not None:

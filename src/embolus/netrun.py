@@ -27,7 +27,23 @@ from .units import MM, mmhg_to_pa
 
 
 class NetworkRun:
-    """The network of one :class:`~embolus.simulation.Simulation` on an anatomy (see the module docs)."""
+    """The network of one :class:`~embolus.simulation.Simulation` on an anatomy (see the module docs).
+
+    Parameters
+    ----------
+    sim : embolus.Simulation
+        The run it belongs to (its scenario has an ``anatomy``); the simulation makes it.
+    net : embolus.network.Network
+        The scenario's network.
+
+    Examples
+    --------
+    >>> import embolus
+    >>> sim = embolus.Simulation(embolus.Scenario(anatomy="willis", terminal_radius=0.3, n_emboli=5), seed=1)
+    >>> run = sim._net
+    >>> run.net.territory_names[:2], len(run.roots)
+    (['L_ACA', 'R_ACA'], 6)
+    """
 
     def __init__(self, sim, net: network.Network):
         sc = sim.scenario

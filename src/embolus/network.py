@@ -573,7 +573,25 @@ class Solution(NamedTuple):
 
 
 def conductances(net: Network, viscosity: float = BLOOD_VISCOSITY) -> np.ndarray:
-    """1/R of every vessel (m^3/(Pa s)), Poiseuille with ``viscosity``."""
+    """1/R of every vessel (m^3/(Pa s)), Poiseuille with ``viscosity`` (Pa s).
+
+    Parameters
+    ----------
+    net : Network
+    viscosity : float
+        Blood viscosity, Pa s.
+
+    Returns
+    -------
+    ndarray
+        One conductance per vessel, m^3/(Pa s).
+
+    Examples
+    --------
+    >>> g = conductances(willis())
+    >>> bool(g[0] > g[willis().vessel_ids.index("L_PCoA")])  # the ICA against the PCoA
+    True
+    """
     return 1.0 / poiseuille_resistance(net.radius_mm * MM, net.length_mm * MM, viscosity)
 
 
@@ -661,7 +679,27 @@ def solve(net: Network, g_vessel: np.ndarray, g_tree: np.ndarray, p_inlet: np.nd
 
 def inlet_pressures(net: Network, scenario, n_steps: int, start: int = 0) -> np.ndarray:
     """Pressure (mmHg) of each inlet at steps ``start`` .. n_steps - 1, shape (steps, inlets):
-    the scenario's (value, trace or pulse), or the inlet's own value or trace from the file."""
+    the scenario's (value, trace or pulse), or the inlet's own value or trace from the file.
+
+    Parameters
+    ----------
+    net : Network
+    scenario : embolus.Scenario
+        Gives the pressure of the inlets that name none, and the time step.
+    n_steps, start : int
+        The steps wanted.
+
+    Returns
+    -------
+    ndarray
+        (steps, inlets), mmHg.
+
+    Examples
+    --------
+    >>> from embolus import Scenario
+    >>> inlet_pressures(willis(), Scenario(pressure=90.0), 2).tolist()
+    [[90.0, 90.0, 90.0, 90.0], [90.0, 90.0, 90.0, 90.0]]
+    """
     from .inputs import inlet_pressure
 
     own = inlet_pressure(scenario, n_steps, start)

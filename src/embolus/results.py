@@ -108,7 +108,29 @@ def territory_summaries(anatomy: dict, dt: float, thresholds, censored: bool) ->
 
 def territory_record(summary: dict, thresholds) -> dict:
     """A run's per-territory outputs as arrays for a study: every scalar (territory, scalar), the
-    shares and tissue volumes over the thresholds (territory, threshold), and the whole brain's."""
+    shares and tissue volumes over the thresholds (territory, threshold), and the whole brain's.
+
+    Parameters
+    ----------
+    summary : dict
+        A run's summary with ``territories`` (:meth:`RunResult.from_engine` with an anatomy).
+    thresholds : sequence of float
+        The scenario's thresholds, min.
+
+    Returns
+    -------
+    dict
+        ``territory`` (names), ``territory_scalars``, ``territory_over_threshold``,
+        ``territory_tissue_ml`` (mL) and ``tissue_ml_over_threshold`` (mL).
+
+    Examples
+    --------
+    >>> one = {k: 0 for k in SCALARS}
+    >>> s = {"territories": {"T": {**one, "over_threshold": {"600": 0.5}, "tissue_ml_over_threshold": {"600": 5.0}}},
+    ...      "tissue_ml_over_threshold": {"600": 5.0}}
+    >>> territory_record(s, (10.0,))["territory_tissue_ml"].tolist()
+    [[5.0]]
+    """
     ter = summary["territories"]
     keys = [threshold_key(t) for t in thresholds]
     return {
@@ -121,7 +143,26 @@ def territory_record(summary: dict, thresholds) -> dict:
 
 
 def territory_variables(records: list[dict]) -> tuple[dict, dict]:
-    """The Dataset variables and coordinate of :func:`territory_record` over members (records in member order)."""
+    """The Dataset variables and coordinate of :func:`territory_record` over members (records in member order).
+
+    Parameters
+    ----------
+    records : list of dict
+        Member records holding :func:`territory_record`'s keys.
+
+    Returns
+    -------
+    tuple of dict
+        The variables (on ``member``, ``territory`` and ``threshold``) and the ``territory`` coordinate.
+
+    Examples
+    --------
+    >>> r = {"territory": ["T"], "territory_scalars": np.zeros((1, len(SCALARS))), "territory_over_threshold": np.zeros((1, 1)),
+    ...      "territory_tissue_ml": np.zeros((1, 1)), "tissue_ml_over_threshold": np.zeros(1)}
+    >>> data, coords = territory_variables([r, r])
+    >>> data["territory_tissue_ml"][1].shape, coords["territory"].tolist()
+    ((2, 1, 1), ['T'])
+    """
     data = {f"territory_{n}": (("member", "territory"), np.stack([r["territory_scalars"][:, i] for r in records]))
             for i, n in enumerate(SCALARS)}
     for name in ("territory_over_threshold", "territory_tissue_ml"):
