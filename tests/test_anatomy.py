@@ -438,3 +438,23 @@ def test_a_brain_run_in_chunks_forked_or_fed_later_gives_the_same_bits():
     r = fed.finish().result()
     assert r.summary["territories"] == whole.summary["territories"]
     np.testing.assert_array_equal(r.dataset["network_flow"].values, whole.dataset["network_flow"].values)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seeds=st.lists(st.integers(0, 10**6), min_size=1, max_size=4), sizes=st.lists(st.integers(1, 40), min_size=4, max_size=4))
+def test_the_forest_is_the_breadth_first_order_of_its_trees_under_one_root(seeds, sizes):
+    from embolus.tree import Tree
+
+    from .conftest import random_tree
+
+    trees = [random_tree(s, n) for s, n in zip(seeds, sizes)]
+    lengths = [1.0 + i for i in range(len(trees))]
+    f = network.forest(trees, lengths)
+    base = np.concatenate(([1], 1 + np.cumsum([t.n_vessels for t in trees])[:-1]))
+    parent = np.concatenate([[-1]] + [np.where(t.parent >= 0, t.parent + b, 0) for t, b in zip(trees, base)])
+    radius = np.concatenate([[max(t.radius[0] for t in trees)]] + [t.radius for t in trees])
+    length = np.concatenate([radius[:1]] + [t.length for t in trees])
+    length[base] = np.array(lengths) * MM
+    want = Tree.from_parents(parent, radius, length)
+    for name in ("parent", "child_start", "radius", "length", "terminals", "n_terminals_below"):
+        np.testing.assert_array_equal(getattr(f, name), getattr(want, name), err_msg=name)

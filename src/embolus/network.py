@@ -510,39 +510,35 @@ def forest(trees: list[Tree], lengths_mm) -> Tree:
     >>> f.n_vessels, f.n_terminals, f.children(0).tolist()
     (11, 6, [1, 2])
     """
-    sizes = np.array([t.n_vessels for t in trees], dtype=np.int64)
-    base = np.concatenate(([1], 1 + np.cumsum(sizes)[:-1]))
-    n = int(1 + sizes.sum())
+    n = 1 + sum(t.n_vessels for t in trees)
     check_memory(n, "the forest of territory trees")
-    # breadth-first over the forest: depth by depth, tree by tree (each tree is breadth-first already)
-    bounds = []
-    for t in trees:
-        depth = t.depth()
-        bounds.append(np.searchsorted(depth, np.arange(t.max_depth + 2)))
+    # breadth-first over the forest: depth by depth, tree by tree. Each tree is breadth-first already, so
+    # every (depth, tree) block is a contiguous run of that tree's vessels, copied as slices; parents and
+    # children move with their blocks.
     deepest = max(t.max_depth for t in trees)
-    pieces = [np.zeros(1, dtype=np.int64)]
-    for d in range(deepest + 1):
-        for t, b, bd in zip(trees, base, bounds):
-            if d <= t.max_depth:
-                pieces.append(np.arange(b + bd[d], b + bd[d + 1], dtype=np.int64))
-    order = np.concatenate(pieces)
-    del pieces
-    old_parent = np.concatenate([np.array([-1])] + [np.where(t.parent >= 0, t.parent + b, 0) for t, b in zip(trees, base)])
-    new_index = np.empty(n, dtype=np.int64)
-    new_index[order] = np.arange(n)
-    parent = new_index[old_parent[order]]
-    parent[0] = -1
-    del old_parent, new_index
-    counts = np.bincount(parent[1:], minlength=n)
+    bounds = np.array([np.searchsorted(t.depth(), np.arange(deepest + 3)) for t in trees])  # (tree, depth + 1)
+    sizes_td = np.diff(bounds, axis=1)[:, : deepest + 2]  # vessels of each tree at each depth (one empty depth past the end)
+    off = 1 + np.concatenate(([0], np.cumsum(sizes_td.T.ravel())[:-1])).reshape(deepest + 2, len(trees)).T  # (tree, depth)
+    parent = np.empty(n, dtype=np.int32)
     child_start = np.empty(n + 1, dtype=np.int32)
-    child_start[0] = 1
-    np.cumsum(counts, out=child_start[1:])
-    child_start[1:] += 1
-    del counts
-    radius = np.concatenate([[max(float(t.radius[0]) for t in trees)]] + [t.radius for t in trees])
-    length = np.concatenate([radius[:1]] + [t.length for t in trees])
-    length[base] = np.asarray(lengths_mm, dtype=float) * MM
-    return Tree(parent.astype(np.int32), child_start, radius[order], length[order], trees[0].viscosity)
+    radius = np.empty(n)
+    length = np.empty(n)
+    parent[0], child_start[0], child_start[n] = -1, 1, n
+    radius[0] = max(float(t.radius[0]) for t in trees)
+    length[0] = radius[0]
+    for d in range(deepest + 1):
+        for i, t in enumerate(trees):
+            lo, hi = bounds[i, d], bounds[i, d + 1]
+            if hi == lo:
+                continue
+            o = off[i, d]
+            to = slice(o, o + hi - lo)
+            parent[to] = 0 if d == 0 else t.parent[lo:hi] - bounds[i, d - 1] + off[i, d - 1]
+            child_start[to] = t.child_start[lo:hi] - bounds[i, d + 1] + off[i, d + 1]
+            radius[to] = t.radius[lo:hi]
+            length[to] = t.length[lo:hi]
+    length[1:len(trees) + 1] = np.asarray(lengths_mm, dtype=float) * MM
+    return Tree(parent, child_start, radius, length, trees[0].viscosity)
 
 
 def territory_of_vessel(tree: Tree, n_territories: int) -> np.ndarray:
