@@ -458,3 +458,38 @@ def test_the_forest_is_the_breadth_first_order_of_its_trees_under_one_root(seeds
     want = Tree.from_parents(parent, radius, length)
     for name in ("parent", "child_start", "radius", "length", "terminals", "n_terminals_below"):
         np.testing.assert_array_equal(getattr(f, name), getattr(want, name), err_msg=name)
+
+
+def test_a_saved_brain_run_reads_back(tmp_path):
+    sc = embolus.Scenario(anatomy="willis", terminal_radius=0.02, n_emboli=40, r_max=0.3, deformable=False, solubility=20.0)
+    r = embolus.simulate(sc, seed=3)
+    assert r.intervals[:, 0].max() >= 2**18 - 1  # beyond the default symmetric tree
+    back = embolus.open_result(r.to_netcdf(tmp_path / "brain.nc"))
+    assert back.summary == json.loads(json.dumps(r.summary))
+    np.testing.assert_array_equal(back.dataset["network_flow"].values, r.dataset["network_flow"].values)
+
+
+def test_territory_trees_deeper_than_the_engine_allows_are_refused(tmp_path):
+    data = json.loads(json.dumps(ONE))
+    data["territories"][0] = {"name": "T", "vessel": "root", "tissue_ml": 5.0,
+                              "asymmetric": {"ratio": 0.1, "terminal_radius_mm": 0.01}}
+    with pytest.raises(InvalidValue, match="levels deep"):
+        embolus.Scenario(anatomy=write_net(tmp_path, data), n_emboli=1)
+
+
+def test_tree_file_and_asymmetric_territories(tmp_path):
+    from embolus.treefile import write_tree
+
+    write_tree(symmetric_tree(6, 0.1), tmp_path / "t.csv")
+    data = json.loads(json.dumps(ONE))
+    data["vessels"].append({"id": "other", "from": "in", "to": "u", "radius_mm": 0.1, "length_mm": 1.0})
+    data["territories"] = [{"name": "FILE", "vessel": "root", "tissue_ml": 5.0, "tree": "t.csv"},
+                           {"name": "ASYM", "vessel": "other", "tissue_ml": 7.0,
+                            "asymmetric": {"ratio": 0.7, "terminal_radius_mm": 0.02}}]
+    sc = embolus.Scenario(anatomy=write_net(tmp_path, data), n_emboli=30, r_max=0.1, deformable=False)
+    r = embolus.simulate(sc, seed=1)
+    assert set(r.summary["territories"]) == {"FILE", "ASYM"}
+    assert r.dataset.sizes["terminal"] == 32 + network.territory_trees(sc.network())[1].n_terminals
+    data["vessels"][0]["length_mm"] = 2.0
+    with pytest.raises(InvalidValue, match="make them agree"):
+        embolus.Scenario(anatomy=write_net(tmp_path, data, "bad.json"))

@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .paths import DEEP
 from .presets import BLOOD_VISCOSITY, LENGTH_RATIO, MURRAY_GAMMA
 from .tree import Tree, check_memory, poiseuille_resistance, symmetric_tree
 from .units import MM, mmhg_to_pa
@@ -413,7 +414,7 @@ def _sizes(net: Network, gamma, length_ratio, viscosity, terminal_mm):
             levels = _levels(ter, r, gamma, terminal_mm)
             out.append((2**levels - 1, r * 2.0 ** (-(levels - 1) / gamma)))
         else:
-            tree = _territory_tree(ter, r, float(net.length_mm[ter.vessel]), gamma, length_ratio, viscosity, terminal_mm)
+            tree = _checked_tree(net, ter, gamma, length_ratio, viscosity, terminal_mm)
             out.append((tree.n_vessels, float(tree.radius.min()) / MM))
     return out
 
@@ -479,22 +480,25 @@ def territory_trees(net: Network, gamma: float = MURRAY_GAMMA, length_ratio: flo
     >>> [t.n_vessels for t in territory_trees(willis(), terminal_mm=0.3)][:2]
     [127, 127]
     """
-    out = []
-    for ter in net.territories:
-        r, length = float(net.radius_mm[ter.vessel]), float(net.length_mm[ter.vessel])
-        tree = _territory_tree(ter, r, length, gamma, length_ratio, viscosity, terminal_mm)
-        if tree.max_depth > 64:
-            raise InvalidValue(f"anatomy = {net.source!r}: territory {ter.name!r} has a tree {tree.max_depth + 1} levels deep; "
-                               "territory trees may be at most 65 levels deep")
-        if ter.kind == "file":
-            want = np.array([r, length]) * MM
-            have = np.array([tree.radius[0], tree.length[0]])
-            if not np.allclose(have, want, rtol=1e-9, atol=0.0):
-                raise InvalidValue(f"anatomy = {net.source!r}: territory {ter.name!r}: the root of tree {ter.path!r} has radius "
-                                   f"{have[0] / MM:g} mm and length {have[1] / MM:g} mm; its vessel "
-                                   f"{net.vessel_ids[ter.vessel]!r} has {r:g} and {length:g} mm: make them agree")
-        out.append(tree)
-    return out
+    return [_checked_tree(net, ter, gamma, length_ratio, viscosity, terminal_mm) for ter in net.territories]
+
+
+def _checked_tree(net: Network, ter: Territory, gamma, length_ratio, viscosity, terminal_mm) -> Tree:
+    """The territory's tree, refused when the engine cannot run it in a forest or a tree file's root
+    does not match its outlet vessel."""
+    r, length = float(net.radius_mm[ter.vessel]), float(net.length_mm[ter.vessel])
+    tree = _territory_tree(ter, r, length, gamma, length_ratio, viscosity, terminal_mm)
+    if tree.max_depth + 1 > DEEP:  # the forest adds a level; deeper forests would need the O(log n) kernels
+        raise InvalidValue(f"anatomy = {net.source!r}: territory {ter.name!r} has a tree {tree.max_depth + 1} levels deep; "
+                           f"territory trees may be at most {DEEP} levels deep")
+    if ter.kind == "file":
+        want = np.array([r, length]) * MM
+        have = np.array([tree.radius[0], tree.length[0]])
+        if not np.allclose(have, want, rtol=1e-9, atol=0.0):
+            raise InvalidValue(f"anatomy = {net.source!r}: territory {ter.name!r}: the root of tree {ter.path!r} has radius "
+                               f"{have[0] / MM:g} mm and length {have[1] / MM:g} mm; its vessel "
+                               f"{net.vessel_ids[ter.vessel]!r} has {r:g} and {length:g} mm: make them agree")
+    return tree
 
 
 def forest(trees: list[Tree], lengths_mm) -> Tree:

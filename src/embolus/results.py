@@ -407,7 +407,7 @@ class RunResult(Result):
             return  # a CSV, or a dataset without per-vessel records
         iv = intervals_of(ds)
         scenario = _scenario_dict(ds)
-        if scenario.get("tree") is None and isinstance(scenario.get("levels"), int):
+        if scenario.get("tree") is None and scenario.get("anatomy") is None and isinstance(scenario.get("levels"), int):
             n_vessels = 2 ** scenario["levels"] - 1
         else:
             n_vessels = np.iinfo(np.int32).max  # the tree file's own size is checked against the tree

@@ -288,6 +288,7 @@ class Scenario:
             load_emboli_inlets(self.emboli, allowed=("aorta",) + net.vessel_ids)
         if self.angles == "embedded":
             raise InvalidValue("angles = 'embedded': not available with an anatomy; give angles = 'uniform' (the default)")
+        network.count_vessels(net, self.gamma, self.terminal_radius, self.length_ratio, self.viscosity)  # checks the trees
 
     def network(self):
         """The scenario's :class:`embolus.network.Network` (None without an anatomy)."""
