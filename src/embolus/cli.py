@@ -799,13 +799,16 @@ def format_sweep(tables: list[dict], names: list[str]) -> str:
     heads = [f"{n} ({unit_of(n)})" if unit_of(n) else n for n in names]
     head = " ".join(f"{h:>14s}" for h in heads)
     cols = " ".join(f"{'>= ' + f'{float(k) / 60:g} min (%)':>16s}" for k in thresholds)
-    lines = [f"{head} {'peak (%)':>10s} {cols} {'washout (min)':>14s}   (means over the members)"]
+    brain = "tissue_ml_over_threshold" in tables[0]["mean"]
+    tissue = f" {'tissue >= ' + f'{float(thresholds[0]) / 60:g} min (mL)':>22s}" if brain else ""
+    lines = [f"{head} {'peak (%)':>10s} {cols} {'washout (min)':>14s}{tissue}   (means over the members)"]
     for t in tables:
         m = t["mean"]
         lines.append(" ".join(f"{t[n]:>14g}" if not isinstance(t[n], str) else f"{t[n]:>14s}" for n in names)
                      + f" {_cell(m['peak_blocked_fraction'], 100, '.4g', 10)} "
                      + " ".join(_cell(m["over_threshold"][k], 100, ".4g", 16) for k in thresholds)
-                     + f" {_cell(m['washout_s'], 1 / 60, '.4g', 14)}")
+                     + f" {_cell(m['washout_s'], 1 / 60, '.4g', 14)}"
+                     + (f" {_cell(m['tissue_ml_over_threshold'][thresholds[0]], 1, '.4g', 22)}" if brain else ""))
     return "\n".join(lines)
 
 
