@@ -493,3 +493,19 @@ def test_tree_file_and_asymmetric_territories(tmp_path):
     data["vessels"][0]["length_mm"] = 2.0
     with pytest.raises(InvalidValue, match="make them agree"):
         embolus.Scenario(anatomy=write_net(tmp_path, data, "bad.json"))
+
+
+def test_inlet_pressures_from_the_file_and_a_trace_drive_the_network(tmp_path):
+    import shutil
+
+    shutil.copy("examples/network.json", tmp_path / "net.json")
+    sc = embolus.Scenario(anatomy=str(tmp_path / "net.json"), n_emboli=5, r_max=0.01, terminal_radius=0.2)
+    ds = embolus.simulate(sc, seed=1).dataset
+    ids = list(sc.network().vessel_ids)
+    assert np.all(ds["network_flow"].values[:, ids.index("CoA")] > 0)  # 100 mmHg on the left, 90 on the right
+    trace = write_csv(tmp_path / "p.csv", "time_s,pressure_mmhg", [(0.0, 100.0), (20.0, 100.0), (21.0, 50.0), (60.0, 50.0)])
+    sc2 = embolus.Scenario(anatomy="willis", terminal_radius=SMALL, n_emboli=5, r_max=0.01, pressure_trace=trace, t_start=30.0)
+    q = embolus.simulate(sc2, seed=1).dataset["network_flow"].values
+    ica = list(sc2.network().vessel_ids).index("L_ICA")
+    assert q[10, ica] == pytest.approx(2.0 * q[-1, ica], rel=1e-12)  # no blockage: flow in proportion to pressure
+    assert _conservation(sc2.network(), q).max() < 1e-12
