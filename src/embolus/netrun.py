@@ -132,14 +132,15 @@ class NetworkRun:
         q = self.sol.flow[vessels]
         return np.where(self.net.frm[vessels] == node, q, -q)
 
-    def _held_in(self, e: int, v: int, dp: float) -> bool:
-        """The hold test (MODEL.md section 3) of embolus ``e`` in network vessel ``v`` against the drop ``dp`` (Pa)."""
+    def _held_in(self, e: int, v: int, blocked: bool) -> bool:
+        """The hold test (MODEL.md section 3) of embolus ``e`` in network vessel ``v``: against the drop with
+        ``v`` blocked, which it is already when ``blocked`` (a held embolus), else as if it were (one entering)."""
         a = float(self.sim._emb.a[e])
         r = float(self.net.radius_mm[v]) * MM
         if a < r:
             return False
         par = self.sim._prep.params
-        return not par.deformable or is_held(a, r, dp, par.stiction, True)
+        return not par.deformable or is_held(a, r, self._drop(v, blocked), par.stiction, True)
 
     def _drop(self, v: int, blocked: bool) -> float:
         """The pressure drop over network vessel ``v`` (Pa): now, or as if ``v`` were blocked too."""
@@ -176,7 +177,7 @@ class NetworkRun:
         net = self.net
         seen = 0
         while self.outlet[v] < 0:
-            if entering and self._held_in(e, v, self._drop(v, False)):
+            if entering and self._held_in(e, v, False):
                 self._hold(e, v, k, new)
                 return
             entering = True
@@ -266,7 +267,7 @@ class NetworkRun:
                 c[engine.IN_TREE] -= 1
         for e in sorted(self.outside):
             v, blocking = self.outside[e]
-            if blocking and self._held_in(e, v, self._drop(v, True)):
+            if blocking and self._held_in(e, v, True):
                 continue
             self._release(e, k)
             self._walk(e, v, k, False, new=False)
