@@ -176,7 +176,7 @@ def test_one_vessel_network_equals_the_plain_tree_bit_for_bit(tmp_path):
     data["vessels"][0].update(radius_mm=0.1, length_mm=1.0)  # the symmetric tree's root: lambda r = 10 x 0.1 mm
     data["territories"][0]["levels"] = levels
     path = write_net(tmp_path, data)
-    common = dict(n_emboli=60, r_max=0.12, solubility=4.0, capillary_pressure=5.0)
+    common = {"n_emboli": 60, "r_max": 0.12, "solubility": 4.0, "capillary_pressure": 5.0}
     plain = embolus.simulate(embolus.Scenario(levels=levels, root_radius=0.1, **common), seed=3)
     brain = embolus.simulate(embolus.Scenario(anatomy=path, **common), seed=3)
     for name in ("blocked_fraction", "longest_no_flow", "total_no_flow"):
@@ -251,7 +251,7 @@ def test_inlet_column_of_territories_and_tissue(tmp_path):
     ter = r.summary["territories"]
     assert ter["R_MCA"]["entered"] == 40
     assert all(t["entered"] == 0 for name, t in ter.items() if name != "R_MCA")
-    for name, t in ter.items():
+    for t in ter.values():
         for k, v in t["tissue_ml_over_threshold"].items():
             assert v == pytest.approx(t["over_threshold"][k] * t["tissue_ml"])
     total = r.summary["tissue_ml_over_threshold"]
@@ -324,7 +324,7 @@ def test_a_bubble_held_in_a1_is_bypassed_through_the_acoa(tmp_path):
 
 
 def test_without_the_acoa_a_blocked_a1_cuts_the_left_aca_off(tmp_path):
-    sc, r = _one_bubble(tmp_path, "no-acoa", "L_A1", 1.2, t_max=120.0, thresholds=(0.5,))
+    _, r = _one_bubble(tmp_path, "no-acoa", "L_A1", 1.2, t_max=120.0, thresholds=(0.5,))
     ter = r.summary["territories"]
     assert ter["L_ACA"]["peak_blocked_fraction"] == 1.0
     assert ter["L_ACA"]["tissue_ml_over_threshold"]["30"] == pytest.approx(ter["L_ACA"]["tissue_ml"])

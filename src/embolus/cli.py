@@ -96,14 +96,14 @@ SCENARIO_OPTIONS = [
     ("--gas", "gas", str, "NAME", "gas preset: air or soluble20 (20 times more soluble, the paper's)"),
     ("--angles", "angles", str, "MODE", "bifurcation angles for buoyancy: uniform (MODEL.md) or embedded (random 3-D, Murray's angle)"),
     ("--r-cap", "r_cap", float, "MM", "largest radius of a random size distribution, mm: truncates it (none)"),
-    ("--anatomy", "anatomy", str, "willis|FILE.json", "arteries with loops feeding territory trees: the built-in Circle of "
-                                                       "Willis or a network file (docs/anatomy.md)"),
-    ("--variant", "variant", str, "NAME", "variant of willis: complete, no-acoa, no-pcoa-left, no-pcoa-right, no-pcoa-both, "
-                                          "fetal-pca-left, no-a1-left (default complete)"),
-    ("--inlet", "inlet", str, "aorta|VESSEL", "where emboli enter an anatomy: aorta (shared by flow) or a vessel, e.g. L_M1 "
-                                              "(default aorta)"),
-    ("--terminal-radius", "terminal_radius", float, "MM", "terminal radius of an anatomy's grown trees, mm (default: the "
-                                                          "anatomy's; willis 0.00984)"),
+    ("--anatomy", "anatomy", str, "willis|FILE.json",
+     "arteries with loops feeding territory trees: the built-in Circle of Willis or a network file (docs/anatomy.md)"),
+    ("--variant", "variant", str, "NAME",
+     "variant of willis: complete, no-acoa, no-pcoa-left, no-pcoa-right, no-pcoa-both, fetal-pca-left, no-a1-left (default complete)"),
+    ("--inlet", "inlet", str, "aorta|VESSEL",
+     "where emboli enter an anatomy: aorta (shared by flow) or a vessel, e.g. L_M1 (default aorta)"),
+    ("--terminal-radius", "terminal_radius", float, "MM",
+     "terminal radius of an anatomy's grown trees, mm (default: the anatomy's; willis 0.00984)"),
 ]
 FILE_FIELDS = ("emboli", "size_file", "pressure_trace", "tree", "anatomy")
 SIZE_KEYS = ("distribution", "r_min", "r_max", "radius", "median", "sigma", "size_file", "sizes", "r_mean", "r_cap")
@@ -441,7 +441,7 @@ def format_territories(s: dict) -> str:
     """
     keys = list(s["tissue_ml_over_threshold"])
     head = "".join(f"{'> ' + format(float(k) / 60, 'g') + ' min':>12}" for k in keys)
-    lines = [f"tissue at risk (mL without flow for at least):", f"{'territory':<10}{'tissue mL':>10}{'emboli':>8}{'peak':>9}{head}"]
+    lines = ["tissue at risk (mL without flow for at least):", f"{'territory':<10}{'tissue mL':>10}{'emboli':>8}{'peak':>9}{head}"]
     for name, t in s["territories"].items():
         cells = "".join(f"{t['tissue_ml_over_threshold'][k]:>12.3g}" for k in keys)
         lines.append(f"{name:<10}{t['tissue_ml']:>10.1f}{t['entered']:>8d}{100 * t['peak_blocked_fraction']:>8.2f}%{cells}")

@@ -24,7 +24,7 @@ import numpy as np
 from .paths import DEEP
 from .presets import BLOOD_VISCOSITY, LENGTH_RATIO, MURRAY_GAMMA
 from .tree import Tree, check_memory, poiseuille_resistance, symmetric_tree
-from .units import MM, mmhg_to_pa
+from .units import MM
 from .validation import RANGES, InvalidType, InvalidValue, check_range, check_real
 
 #: the built-in anatomies (``--anatomy willis``) and their variants
@@ -398,7 +398,7 @@ def symmetric_levels(root_radius_mm: float, terminal_radius_mm: float, gamma: fl
     >>> symmetric_levels(0.5, 0.00984)
     18
     """
-    return max(1, 1 + int(round(gamma * math.log2(root_radius_mm / terminal_radius_mm))))
+    return max(1, 1 + round(gamma * math.log2(root_radius_mm / terminal_radius_mm)))
 
 
 def _levels(ter: Territory, radius_mm: float, gamma: float, terminal_mm: float | None) -> int:
@@ -714,5 +714,5 @@ def inlet_pressures(net: Network, scenario, n_steps: int, start: int = 0) -> np.
     return np.column_stack(cols) if cols else np.zeros((own.shape[0], 0))
 
 
-__all__ = ["Network", "Territory", "Solution", "load", "parse", "willis", "solve", "forest", "territory_trees",
-           "conductances", "inlet_pressures", "symmetric_levels", "mmhg_to_pa"]
+__all__ = ["Network", "Solution", "Territory", "conductances", "count_vessels", "forest", "inlet_pressures", "load",
+           "narrowest_mm", "parse", "solve", "symmetric_levels", "territory_of_vessel", "territory_trees", "willis"]

@@ -476,7 +476,7 @@ def brain_figure(ds):
     has_c = "measured_mean" in ds
     fig = new_figure(figsize=(11.0, 7.6 if has_c else 4.2), layout="constrained")
     grid = fig.add_gridspec(2 if has_c else 1, 2)
-    ax = fig.add_subplot(grid[0, :] if not has_c else grid[0, :])
+    ax = fig.add_subplot(grid[0, :])
     variants = [str(v) for v in ds["variant"].values]
     names = [str(t) for t in ds["territory"].values]
     width = 0.8 / len(variants)
