@@ -509,3 +509,16 @@ def test_inlet_pressures_from_the_file_and_a_trace_drive_the_network(tmp_path):
     ica = list(sc2.network().vessel_ids).index("L_ICA")
     assert q[10, ica] == pytest.approx(2.0 * q[-1, ica], rel=1e-12)  # no blockage: flow in proportion to pressure
     assert _conservation(sc2.network(), q).max() < 1e-12
+
+
+def test_a_territory_no_inlet_reaches_and_a_huge_network_are_refused(tmp_path):
+    data = json.loads(json.dumps(ONE))
+    data["vessels"].append({"id": "lost", "from": "a", "to": "b", "radius_mm": 0.1, "length_mm": 1.0})
+    data["territories"].append({"name": "LOST", "vessel": "lost", "tissue_ml": 1.0, "levels": 3})
+    with pytest.raises(InvalidValue, match="territories row 2: territory 'LOST': no vessels join"):
+        network.load(write_net(tmp_path, data))
+    data = json.loads(json.dumps(ONE))
+    data["vessels"] += [{"id": f"v{i}", "from": f"n{i}", "to": f"n{i + 1}", "radius_mm": 1.0, "length_mm": 1.0}
+                        for i in range(network.MAX_VESSELS)]
+    with pytest.raises(InvalidValue, match="at most 2000"):
+        network.load(write_net(tmp_path, data, "big.json"))

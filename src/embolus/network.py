@@ -33,6 +33,8 @@ VARIANTS = ("complete", "no-acoa", "no-pcoa-left", "no-pcoa-right", "no-pcoa-bot
 #: terminal radius of the built-in territory trees, mm: the paper's end arterioles (MODEL.md section 1)
 WILLIS_TERMINAL_MM = 0.5 * 2.0 ** (-17 / 3)
 KINDS = ("symmetric", "asymmetric", "file")
+#: the most vessels a network file may hold: it is solved densely after every change
+MAX_VESSELS = 2000
 
 
 class Territory(NamedTuple):
@@ -171,6 +173,9 @@ def parse(data, source: str, base_dir: str = ".") -> Network:
         rows.fail("'inlets' must be an object naming at least one inlet node")
     if not isinstance(territories, list) or not territories:
         rows.fail("'territories' must be a list of at least one territory")
+    if len(vessels) > MAX_VESSELS:
+        rows.fail(f"{len(vessels)} vessels; at most {MAX_VESSELS} (the network is solved densely after every change; "
+                  "put the small vessels into territory trees)")
     nodes: dict[str, int] = {}
     ids, frm, to, radius, length = [], [], [], [], []
     for i, v in enumerate(vessels):
@@ -264,8 +269,25 @@ def parse(data, source: str, base_dir: str = ".") -> Network:
         ters.append(Territory(name, v, tissue, kind, term, levels, ratio, spread, path))
     if len(set(inlet_idx)) != len(inlet_idx):
         rows.fail("an inlet node is named twice", None)
+    reach = _reachable(len(names), frm_a, to_a, inlet_idx)
+    for j, ter in enumerate(ters):
+        if not reach[frm_a[ter.vessel]]:
+            rows.fail(f"territory {ter.name!r}: no vessels join its vessel {ids[ter.vessel]!r} to an inlet", j, "territories")
     return Network(source, names, tuple(ids), frm_a, to_a, np.array(radius), np.array(length),
                    np.array(inlet_idx, dtype=np.int64), tuple(inlet_mmhg), tuple(inlet_trace), tuple(ters))
+
+
+def _reachable(n: int, frm: np.ndarray, to: np.ndarray, start) -> np.ndarray:
+    """Which of ``n`` nodes the vessels (``frm``, ``to``) join to one of the ``start`` nodes."""
+    reach = np.zeros(n, dtype=bool)
+    reach[list(start)] = True
+    while True:
+        more = reach.copy()
+        more[to[reach[frm]]] = True
+        more[frm[reach[to]]] = True
+        if np.array_equal(more, reach):
+            return reach
+        reach = more
 
 
 @functools.lru_cache(maxsize=8)
@@ -634,17 +656,9 @@ def solve(net: Network, g_vessel: np.ndarray, g_tree: np.ndarray, p_inlet: np.nd
     tree_node = net.tree_node
     g = np.where(outlet < 0, g_vessel, 0.0)
     ground = np.bincount(tree_node, weights=g_tree, minlength=n)
-    # which nodes feel an inlet through open vessels
     a, b = net.frm[inner], net.to[inner]
     open_ = g[inner] > 0.0
-    reach = fixed.copy()
-    while True:
-        more = reach.copy()
-        more[b[open_ & reach[a]]] = True
-        more[a[open_ & reach[b]]] = True
-        if np.array_equal(more, reach):
-            break
-        reach = more
+    reach = _reachable(n, a[open_], b[open_], net.inlets)  # the nodes that feel an inlet through open vessels
     unknown = np.flatnonzero(reach & ~fixed)
     x = x_fixed.copy()
     z = np.zeros(len(net.territories))
