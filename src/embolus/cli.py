@@ -96,8 +96,16 @@ SCENARIO_OPTIONS = [
     ("--gas", "gas", str, "NAME", "gas preset: air or soluble20 (20 times more soluble, the paper's)"),
     ("--angles", "angles", str, "MODE", "bifurcation angles for buoyancy: uniform (MODEL.md) or embedded (random 3-D, Murray's angle)"),
     ("--r-cap", "r_cap", float, "MM", "largest radius of a random size distribution, mm: truncates it (none)"),
+    ("--anatomy", "anatomy", str, "willis|FILE.json",
+     "arteries with loops feeding territory trees: the built-in Circle of Willis or a network file (docs/anatomy.md)"),
+    ("--variant", "variant", str, "NAME",
+     "variant of willis: complete, no-acoa, no-pcoa-left, no-pcoa-right, no-pcoa-both, fetal-pca-left, no-a1-left (default complete)"),
+    ("--inlet", "inlet", str, "aorta|VESSEL",
+     "where emboli enter an anatomy: aorta (shared by flow) or a vessel, e.g. L_M1 (default aorta)"),
+    ("--terminal-radius", "terminal_radius", float, "MM",
+     "terminal radius of an anatomy's grown trees, mm (default: the anatomy's; willis 0.00984)"),
 ]
-FILE_FIELDS = ("emboli", "size_file", "pressure_trace", "tree")
+FILE_FIELDS = ("emboli", "size_file", "pressure_trace", "tree", "anatomy")
 SIZE_KEYS = ("distribution", "r_min", "r_max", "radius", "median", "sigma", "size_file", "sizes", "r_mean", "r_cap")
 # a key given on the command line replaces these keys of a config file
 OVERRIDES = {"gas": ("solubility",), "solubility": ("gas",), "emboli": ("n_emboli",),
@@ -113,6 +121,7 @@ CONFLICTS = [
     ((("--pressure-trace",), ("--pressure", "--pulse")), "the trace gives the inlet pressure"),
     ((("--gas",), ("--solubility",)), "the gas preset sets the solubility"),
     ((("--tree",), ("--levels", "--root-radius", "--gamma", "--length-ratio")), "the tree file gives the geometry"),
+    ((("--anatomy",), ("--tree", "--levels", "--root-radius")), "the anatomy builds its own trees"),
 ]
 
 
@@ -183,7 +192,11 @@ def load_config(path) -> dict:
     for key, kind in RUN_KEYS.items():
         if key in values and (isinstance(values[key], bool) or not isinstance(values[key], kind)):
             raise UsageError(f"--config = {path!r}: {key} = {values[key]!r}: must be a whole number")
+    from .network import BUILTIN
+
     for key in FILE_FIELDS:  # relative to the config file's folder
+        if key == "anatomy" and values.get(key) in BUILTIN:
+            continue
         if isinstance(values.get(key), str) and not os.path.isabs(values[key]):
             values[key] = os.path.join(os.path.dirname(path), values[key])
     return values
@@ -302,7 +315,7 @@ def build_parser() -> Parser:
 
     fig = sub.add_parser("figure", help="reproduce one of the paper's figures 3 to 7",
                          description="Reproduce figure N of the paper: PNG, PDF and the plotted data as NetCDF.")
-    fig.add_argument("number", type=number(int, "figure"), metavar="N", help="3, 4, 5, 6 or 7")
+    fig.add_argument("number", type=number(int, "figure"), metavar="N", help="3, 4, 5, 6, 7 or 8 (the brain, docs/anatomy.md)")
     fig.add_argument("--out", required=True, metavar="DIR", help="folder for the figure and its data")
     fig.add_argument("--quick", action="store_true", help="small ensembles and grids: a preview in under 2 minutes")
     fig.add_argument("--seed", type=number(int, "--seed"), default=2013, metavar="N", help="random seed (default 2013)")
@@ -452,7 +465,11 @@ def describe(scenario: Scenario, emboli: str | None = None) -> str:
     arrivals = "" if scenario.emboli is not None else f", {scenario.rate:g} /s from {scenario.t_start:g} s"
     dissolution = ", deformed dissolution (capped at X = 2.6)" if scenario.dissolution == "deformed" else ""
     angles = " (embedded angles)" if scenario.angles == "embedded" and scenario.buoyancy > 0 else ""
-    if scenario.tree is not None:
+    if scenario.anatomy is not None:
+        net = scenario.network()
+        what = (f"anatomy {net.source} ({len(net.territories)} territories, {scenario.n_vessels} vessels), emboli enter at "
+                f"{scenario.inlet}, ")
+    elif scenario.tree is not None:
         from .treefile import load_cached
 
         t = load_cached(scenario.tree, scenario.viscosity)
@@ -488,6 +505,40 @@ def format_summary(scenario: Scenario, s: dict) -> str:
         f"washout:        {washout}",
         f"steps:          {s['steps']} of {scenario.dt:g} s ({_minutes(s['steps'] * scenario.dt)}){' (censored)' if s['censored'] else ''}",
     ]
+    if "territories" in s:
+        lines += ["", format_territories(s)]
+    return "\n".join(lines)
+
+
+def format_territories(s: dict) -> str:
+    """Per territory: emboli, peak blockage, and the tissue volume without flow for each threshold (mL).
+
+    Parameters
+    ----------
+    s : dict
+        A run's summary on an anatomy.
+
+    Returns
+    -------
+    str
+        A table, one line per territory and one for the whole brain.
+
+    Examples
+    --------
+    >>> t = {"tissue_ml": 10.0, "entered": 2, "peak_blocked_fraction": 0.01, "tissue_ml_over_threshold": {"600": 0.5}}
+    >>> s = {"territories": {"T": t}, "tissue_ml_over_threshold": {"600": 0.5}, "entered": 2, "peak_blocked_fraction": 0.01}
+    >>> print(format_territories(s).splitlines()[-1])
+    brain           10.0       2    1.00%         0.5
+    """
+    keys = list(s["tissue_ml_over_threshold"])
+    head = "".join(f"{'> ' + format(float(k) / 60, 'g') + ' min':>12}" for k in keys)
+    lines = ["tissue at risk (mL without flow for at least):", f"{'territory':<10}{'tissue mL':>10}{'emboli':>8}{'peak':>9}{head}"]
+    for name, t in s["territories"].items():
+        cells = "".join(f"{t['tissue_ml_over_threshold'][k]:>12.3g}" for k in keys)
+        lines.append(f"{name:<10}{t['tissue_ml']:>10.1f}{t['entered']:>8d}{100 * t['peak_blocked_fraction']:>8.2f}%{cells}")
+    total = sum(t["tissue_ml"] for t in s["territories"].values())
+    cells = "".join(f"{s['tissue_ml_over_threshold'][k]:>12.3g}" for k in keys)
+    lines.append(f"{'brain':<10}{total:>10.1f}{s['entered']:>8d}{100 * s['peak_blocked_fraction']:>8.2f}%{cells}")
     return "\n".join(lines)
 
 
@@ -500,7 +551,8 @@ def cmd_run(args) -> int:
     seed = new_seed() if args.seed is None else check_seed(args.seed)
     check_range("member", args.member)
     scenario.check_resources()
-    check_apart([("--output", args.output), *plot_files("--plot", args.plot, RUN_PICTURES)], input_files(args, scenario))
+    check_apart([("--output", args.output), *plot_files("--plot", args.plot, RUN_PICTURES + ("territories",))],
+                input_files(args, scenario))
     if args.output:
         check_output_path(args.output)
     if args.plot:
@@ -535,7 +587,11 @@ def draw_run(result, tree, folder) -> list[str]:
         plots.save(plots.run_timeseries(result), tmp / "timeseries")
         plots.save(plots.kymograph(result, tree), tmp / "kymograph")
         plots.save(plots.longest_histogram(result.longest_no_flow, result.scenario.thresholds), tmp / "longest_no_flow")
-    return [os.path.join(folder, f"{stem}.png") for stem in RUN_PICTURES]
+        stems = list(RUN_PICTURES)
+        if "territories" in result.summary:
+            plots.save(plots.territory_timeseries(result), tmp / "territories")
+            stems.append("territories")
+    return [os.path.join(folder, f"{stem}.png") for stem in stems]
 
 
 def draw_ensemble(result, folder) -> list[str]:
@@ -759,6 +815,37 @@ def format_table(table: dict, names) -> str:
     return "\n".join(lines)
 
 
+def format_territory_table(table: dict) -> str:
+    """Per territory: the mean tissue volume without flow for each threshold, mL, with its standard error.
+
+    Parameters
+    ----------
+    table : dict
+        An ensemble's table (:func:`embolus.results.scalar_table`) on an anatomy.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> m = {"entered": 2.0, "tissue_ml_over_threshold": {"600": 0.5}}
+    >>> table = {"mean": {**m, "territories": {"T": m}}, "stderr": {**m, "territories": {"T": m}}}
+    >>> format_territory_table(table).splitlines()[2].split()[:3]
+    ['T', '2.0', '0.5']
+    """
+    mean, se = table["mean"], table["stderr"]
+    keys = list(mean["tissue_ml_over_threshold"])
+    head = "".join(f"{'> ' + format(float(k) / 60, 'g') + ' min (mL)':>22}" for k in keys)
+    lines = ["tissue at risk, mean +- standard error:", f"{'territory':<10}{'emboli':>8}{head}"]
+    rows = [(name, mean["territories"][name], se["territories"][name]) for name in mean["territories"]]
+    rows.append(("brain", mean, se))
+    for name, m, e in rows:
+        cells = "".join(f"{m['tissue_ml_over_threshold'][k]:>12.3g} +- {e['tissue_ml_over_threshold'][k]:<6.2g}" for k in keys)
+        lines.append(f"{name:<10}{m['entered']:>8.1f}{cells}")
+    return "\n".join(lines)
+
+
 def cmd_ensemble(args) -> int:
     from .ensemble import SCALARS, run_ensemble
 
@@ -785,6 +872,9 @@ def cmd_ensemble(args) -> int:
         print(describe(scenario))
         print()
         print(format_table(result.table, SCALARS))
+        if "territories" in result.table["mean"]:
+            print()
+            print(format_territory_table(result.table))
         if note:
             print(note)
         if plotted:
@@ -800,13 +890,16 @@ def format_sweep(tables: list[dict], names: list[str]) -> str:
     heads = [f"{n} ({unit_of(n)})" if unit_of(n) else n for n in names]
     head = " ".join(f"{h:>14s}" for h in heads)
     cols = " ".join(f"{'>= ' + f'{float(k) / 60:g} min (%)':>16s}" for k in thresholds)
-    lines = [f"{head} {'peak (%)':>10s} {cols} {'washout (min)':>14s}   (means over the members)"]
+    brain = "tissue_ml_over_threshold" in tables[0]["mean"]
+    tissue = f" {'tissue >= ' + f'{float(thresholds[0]) / 60:g} min (mL)':>22s}" if brain else ""
+    lines = [f"{head} {'peak (%)':>10s} {cols} {'washout (min)':>14s}{tissue}   (means over the members)"]
     for t in tables:
         m = t["mean"]
         lines.append(" ".join(f"{t[n]:>14g}" if not isinstance(t[n], str) else f"{t[n]:>14s}" for n in names)
                      + f" {_cell(m['peak_blocked_fraction'], 100, '.4g', 10)} "
                      + " ".join(_cell(m["over_threshold"][k], 100, ".4g", 16) for k in thresholds)
-                     + f" {_cell(m['washout_s'], 1 / 60, '.4g', 14)}")
+                     + f" {_cell(m['washout_s'], 1 / 60, '.4g', 14)}"
+                     + (f" {_cell(m['tissue_ml_over_threshold'][thresholds[0]], 1, '.4g', 22)}" if brain else ""))
     return "\n".join(lines)
 
 

@@ -72,6 +72,128 @@ def summarise(fraction, held, dt, arrival, longest_s, thresholds, entered, exite
     }
 
 
+def territory_summaries(anatomy: dict, dt: float, thresholds, censored: bool) -> dict:
+    """The run's summary keys for each territory of an anatomy, and ``tissue_ml_over_threshold``.
+
+    ``anatomy`` holds per territory (in order) its ``names``, ``tissue_ml``, terminal ``counts``,
+    the per-step ``fraction``/``held`` columns, the ``arrivals`` (steps) of its emboli and their
+    ``exited``/``dissolved`` counts; ``longest_s`` is every terminal's longest no-flow time, the
+    territories' terminals one after another. Each terminal stands for its territory's tissue
+    volume divided by its terminals.
+
+    Examples
+    --------
+    >>> a = {"names": ["T"], "tissue_ml": [10.0], "counts": [2], "fraction": np.zeros((3, 1)),
+    ...      "held": np.zeros((3, 1), dtype=int), "arrivals": [np.array([0])], "exited": [1], "dissolved": [0],
+    ...      "longest_s": np.array([700.0, 0.0])}
+    >>> territory_summaries(a, 1.0, (10.0,), False)["T"]["tissue_ml_over_threshold"]
+    {'600': 5.0}
+    """
+    out = {}
+    lo = 0
+    for t, name in enumerate(anatomy["names"]):
+        n = int(anatomy["counts"][t])
+        arrivals = np.asarray(anatomy["arrivals"][t], dtype=np.int64)
+        s = summarise(anatomy["fraction"][:, t], anatomy["held"][:, t], dt, arrivals, anatomy["longest_s"][lo:lo + n],
+                      thresholds, arrivals.shape[0], anatomy["exited"][t], anatomy["dissolved"][t], censored, 0, 0, "")
+        lo += n
+        for key in ("seed", "member", "version"):
+            del s[key]
+        tissue = float(anatomy["tissue_ml"][t])
+        s["tissue_ml"] = tissue
+        s["tissue_ml_over_threshold"] = {k: v * tissue for k, v in s["over_threshold"].items()}
+        out[name] = s
+    return out
+
+
+def territory_record(summary: dict, thresholds) -> dict:
+    """A run's per-territory outputs as arrays for a study: every scalar (territory, scalar), the
+    shares and tissue volumes over the thresholds (territory, threshold), and the whole brain's.
+
+    Parameters
+    ----------
+    summary : dict
+        A run's summary with ``territories`` (:meth:`RunResult.from_engine` with an anatomy).
+    thresholds : sequence of float
+        The scenario's thresholds, min.
+
+    Returns
+    -------
+    dict
+        ``territory`` (names), ``territory_scalars``, ``territory_over_threshold``,
+        ``territory_tissue_ml`` (mL) and ``tissue_ml_over_threshold`` (mL).
+
+    Examples
+    --------
+    >>> one = {k: 0 for k in SCALARS}
+    >>> s = {"territories": {"T": {**one, "over_threshold": {"600": 0.5}, "tissue_ml_over_threshold": {"600": 5.0}}},
+    ...      "tissue_ml_over_threshold": {"600": 5.0}}
+    >>> territory_record(s, (10.0,))["territory_tissue_ml"].tolist()
+    [[5.0]]
+    """
+    ter = summary["territories"]
+    keys = [threshold_key(t) for t in thresholds]
+    return {
+        "territory": list(ter),
+        "territory_scalars": np.array([[math.nan if t[n] is None else float(t[n]) for n in SCALARS] for t in ter.values()]),
+        "territory_over_threshold": np.array([[t["over_threshold"][k] for k in keys] for t in ter.values()]),
+        "territory_tissue_ml": np.array([[t["tissue_ml_over_threshold"][k] for k in keys] for t in ter.values()]),
+        "tissue_ml_over_threshold": np.array([summary["tissue_ml_over_threshold"][k] for k in keys]),
+    }
+
+
+def territory_variables(records: list[dict]) -> tuple[dict, dict]:
+    """The Dataset variables and coordinate of :func:`territory_record` over members (records in member order).
+
+    Parameters
+    ----------
+    records : list of dict
+        Member records holding :func:`territory_record`'s keys.
+
+    Returns
+    -------
+    tuple of dict
+        The variables (on ``member``, ``territory`` and ``threshold``) and the ``territory`` coordinate.
+
+    Examples
+    --------
+    >>> r = {"territory": ["T"], "territory_scalars": np.zeros((1, len(SCALARS))), "territory_over_threshold": np.zeros((1, 1)),
+    ...      "territory_tissue_ml": np.zeros((1, 1)), "tissue_ml_over_threshold": np.zeros(1)}
+    >>> data, coords = territory_variables([r, r])
+    >>> data["territory_tissue_ml"][1].shape, coords["territory"].tolist()
+    ((2, 1, 1), ['T'])
+    """
+    data = {f"territory_{n}": (("member", "territory"), np.stack([r["territory_scalars"][:, i] for r in records]))
+            for i, n in enumerate(SCALARS)}
+    for name in ("territory_over_threshold", "territory_tissue_ml"):
+        data[name] = (("member", "territory", "threshold"), np.stack([r[name] for r in records]))
+    data["tissue_ml_over_threshold"] = (("member", "threshold"), np.stack([r["tissue_ml_over_threshold"] for r in records]))
+    return data, {"territory": np.array(records[0]["territory"], dtype=str)}
+
+
+def _territory_table(ds: xr.Dataset, table: dict) -> None:
+    """Add the per-territory statistics (and the whole brain's tissue volumes) to a :func:`scalar_table`."""
+    keys = [f"{t:g}" for t in ds["threshold"].values]
+    for stat in table:
+        table[stat]["territories"] = {}
+        table[stat]["tissue_ml_over_threshold"] = {}
+    for j, key in enumerate(keys):
+        for stat, value in _stats(ds["tissue_ml_over_threshold"].values[:, j]).items():
+            table[stat]["tissue_ml_over_threshold"][key] = value
+    for i, name in enumerate(ds["territory"].values.tolist()):
+        cell = {stat: {"over_threshold": {}, "tissue_ml_over_threshold": {}} for stat in table}
+        for n in SCALARS:
+            x = ds[f"territory_{n}"].values[:, i].astype(float)
+            for stat, value in _stats(x[~np.isnan(x)]).items():
+                cell[stat][n] = value
+        for j, key in enumerate(keys):
+            for var, out in (("territory_over_threshold", "over_threshold"), ("territory_tissue_ml", "tissue_ml_over_threshold")):
+                for stat, value in _stats(ds[var].values[:, i, j]).items():
+                    cell[stat][out][key] = value
+        for stat in table:
+            table[stat]["territories"][name] = cell[stat]
+
+
 def blockage_variables(intervals) -> dict:
     """The run's blockages, one per (vessel, first step, end step): time = step x dt."""
     iv = np.asarray(intervals, dtype=np.int64).reshape(-1, 3)
@@ -281,6 +403,27 @@ class RunResult(Result):
             coords = {"time": ("time", a["time"], {"units": "s"}), "terminal": np.arange(a["longest_no_flow"].shape[0])}
             if a.get("inlet_pressure") is not None:
                 data["inlet_pressure"] = ("time", a["inlet_pressure"], {"long_name": "inlet pressure at the root", "units": "mmHg"})
+            an = a.get("anatomy")
+            if an is not None:
+                names = np.array(an["names"], dtype=str)
+                coords["territory"] = ("territory", names)
+                coords["vessel"] = ("vessel", np.array(an["vessel_ids"], dtype=str))
+                data["territory_blocked_fraction"] = (("time", "territory"), an["fraction"],
+                                                      {"long_name": "share of each territory's terminals with no flow", "units": "1"})
+                data["territory_held"] = (("time", "territory"), an["held"], {"long_name": "emboli held in each territory", "units": "1"})
+                data["territory_in_tree"] = (("time", "territory"), an["in_tree"],
+                                             {"long_name": "emboli in each territory's tree", "units": "1"})
+                data["tissue_ml"] = ("territory", np.asarray(an["tissue_ml"], dtype=float), {"long_name": "tissue volume", "units": "mL"})
+                data["terminal_territory"] = ("terminal", np.repeat(np.arange(names.shape[0]), an["counts"]),
+                                              {"long_name": "territory of each terminal (index)", "units": "1"})
+                nb = an["network_blockages"]
+                data["network_blockage_vessel"] = ("network_blockage", np.array(an["vessel_ids"], dtype=str)[nb[:, 0]],
+                                                   {"long_name": "network vessel blocked"})
+                data["network_blockage_start"] = ("network_blockage", nb[:, 1], {"long_name": "first recorded step", "units": "step"})
+                data["network_blockage_end"] = ("network_blockage", nb[:, 2], {"long_name": "first step after", "units": "step"})
+                data["network_flow"] = (("time", "vessel"), an["flow"] * 1e6,
+                                        {"long_name": "flow in each network vessel, signed from its 'from' node to its 'to' node",
+                                         "units": "mL/s"})
             if a.get("ids") is not None:
                 ids = a["ids"]
                 coords["terminal_id"] = ("terminal", ids[a["terminals"]].astype(str), {"long_name": "vessel id of each terminal, from the tree file"})
@@ -290,7 +433,8 @@ class RunResult(Result):
         return self._dataset
 
     @classmethod
-    def from_engine(cls, out, scenario, seed, member, arrival, version, *, pressure_mmhg=None, tree=None) -> "RunResult":
+    def from_engine(cls, out, scenario, seed, member, arrival, version, *, pressure_mmhg=None, tree=None,
+                    anatomy: dict | None = None) -> "RunResult":
         """The result of one engine run; ``pressure_mmhg`` (per step) is kept when it varies.
 
         Parameters
@@ -309,6 +453,11 @@ class RunResult(Result):
             The inlet pressure at each step, mmHg.
         tree : Tree, optional
             The tree, for its labels.
+        anatomy : dict, optional
+            The per-territory inputs (see :func:`territory_summaries`, with ``in_tree``,
+            ``vessel_ids`` and the network ``flow`` per step): they add ``territories`` and the
+            whole brain's ``tissue_ml_over_threshold`` to the summary, and a ``territory``
+            dimension to the dataset.
         """
         dt = scenario.dt
         longest_s = out.longest_steps * dt
@@ -318,12 +467,19 @@ class RunResult(Result):
             out.entered, out.exited, out.dissolved, out.censored, seed, member, version,
         )
         steps = out.blocked_fraction.shape[0]
+        if anatomy is not None:
+            anatomy = {**anatomy, "longest_s": longest_s}
+            ter = territory_summaries(anatomy, dt, scenario.thresholds, out.censored)
+            summary["tissue_ml_over_threshold"] = {k: float(sum(t["tissue_ml_over_threshold"][k] for t in ter.values()))
+                                                   for k in summary["over_threshold"]}
+            summary["territories"] = ter
         p = None if pressure_mmhg is None else np.asarray(pressure_mmhg)[:steps]
         arrays = {
             "time": np.arange(steps) * dt, "blocked_fraction": out.blocked_fraction, "held": out.held, "in_tree": out.in_tree,
             "longest_no_flow": longest_s, "total_no_flow": total_s,
             "inlet_pressure": p if p is not None and p.shape[0] and np.any(p != p[0]) else None,
             "ids": None if tree is None else tree.ids, "terminals": None if tree is None else tree.terminals,
+            "anatomy": anatomy,
             "attrs": {**provenance(cls.title, seed, member=int(member), scenario=scenario.to_dict()), "summary": json.dumps(summary)},
         }
         return cls(None, summary, scenario, out.intervals, arrays)
@@ -349,7 +505,7 @@ class RunResult(Result):
             return  # a CSV, or a dataset without per-vessel records
         iv = intervals_of(ds)
         scenario = _scenario_dict(ds)
-        if scenario.get("tree") is None and isinstance(scenario.get("levels"), int):
+        if scenario.get("tree") is None and scenario.get("anatomy") is None and isinstance(scenario.get("levels"), int):
             n_vessels = 2 ** scenario["levels"] - 1
         else:
             n_vessels = np.iinfo(np.int32).max  # the tree file's own size is checked against the tree
@@ -454,6 +610,8 @@ def scalar_table(ds: xr.Dataset) -> dict:
         key = f"{t:g}"
         for stat, value in _stats(ds["over_threshold"].values[:, j]).items():
             table[stat]["over_threshold"][key] = value
+    if "territory" in ds.dims:
+        _territory_table(ds, table)
     return table
 
 
