@@ -83,13 +83,28 @@ class NetworkRun:
 
     # pressures of the inlets per step
     def reserve(self, steps: int) -> None:
+        """Have the inlet pressures of the first ``steps`` steps at hand (at least doubling the store).
+
+        Parameters
+        ----------
+        steps : int
+            The number of steps needed.
+        """
         have = self.p_mmhg.shape[0]
         if steps > have:
             cap = max(steps, 2 * have)
             self.p_mmhg = np.concatenate((self.p_mmhg, network.inlet_pressures(self.net, self.sim.scenario, cap, have)))
 
     def solve(self, k: int) -> None:
-        """Solve the network for step ``k``'s inlet pressures and the trees' current conductances."""
+        """Solve the network for step ``k``'s inlet pressures and the trees' current conductances.
+
+        The trees' root pressures are updated and the flows logged for step ``k``.
+
+        Parameters
+        ----------
+        k : int
+            The step.
+        """
         sim = self.sim
         fo = sim._forest
         G = sim._flow.G
@@ -152,11 +167,25 @@ class NetworkRun:
         return abs(float(s.pressure[self.net.frm[v]] - s.pressure[self.net.to[v]]))
 
     def g_open(self) -> np.ndarray:
-        """The network vessels' conductances, 0 where an embolus is held."""
+        """The network vessels' conductances, 0 where an embolus is held.
+
+        Returns
+        -------
+        ndarray
+            One conductance per network vessel, m^3/(Pa s).
+        """
         return np.where(self.blocks > 0, 0.0, self.g_vessel)
 
     def route(self, e: int, k: int) -> None:
-        """Send embolus ``e``, arriving at step ``k``, into the network: from the inlets by flow, or the named vessel."""
+        """Send embolus ``e``, arriving at step ``k``, into the network: from the inlets by flow, or the named vessel.
+
+        Parameters
+        ----------
+        e : int
+            The embolus (its index in the run, in order of arrival).
+        k : int
+            The step it arrives in.
+        """
         net, flow = self.net, self.sol.flow
         own = int(self.inlet_of[e])
         inlet = self.inlet if own == -1 else (None if own == -2 else own)
@@ -242,7 +271,13 @@ class NetworkRun:
         return v
 
     def network_step(self, k: int) -> None:
-        """Dissolution and movement (MODEL.md section 5) of the emboli in network vessels, before step ``k``."""
+        """Dissolution and movement (MODEL.md section 5) of the emboli in network vessels, before step ``k``.
+
+        Parameters
+        ----------
+        k : int
+            The step about to be run.
+        """
         emb, c, par = self.sim._emb, self.sim._c, self.sim._prep.params
         dt = par.dt
         for e in sorted(self.outside):
@@ -274,14 +309,36 @@ class NetworkRun:
         self.a2_before.clear()
 
     def blockages(self, steps: int) -> np.ndarray:
-        """(network vessel, first step, end step) of every blockage of a network vessel, open ones closed at ``steps``."""
+        """(network vessel, first step, end step) of every blockage of a network vessel, open ones closed at ``steps``.
+
+        Parameters
+        ----------
+        steps : int
+            The steps of the run so far.
+
+        Returns
+        -------
+        ndarray of int
+            Shape (blockages, 3).
+        """
         iv = list(self.intervals)
         iv += [(v, int(self.since[v]), steps) for v in np.flatnonzero(self.blocks > 0) if steps > self.since[v]]
         return np.array(iv, dtype=np.int64).reshape(-1, 3)
 
     def cut_off(self, steps: int) -> np.ndarray:
         """(territory root, first step, end step) of every time a territory received no flow from the network
-        although its root was open: no inlet reached it. Its terminals had no flow then."""
+        although its root was open: no inlet reached it. Its terminals had no flow then.
+
+        Parameters
+        ----------
+        steps : int
+            The steps of the run so far.
+
+        Returns
+        -------
+        ndarray of int
+            Shape (times, 3).
+        """
         flow = self.flows(steps)[0][:, [t.vessel for t in self.net.territories]]
         out = []
         for t in range(flow.shape[1]):
@@ -292,7 +349,15 @@ class NetworkRun:
 
     # the loop
     def run(self, target: int, progress) -> None:
-        """Run steps until ``target`` (or the run is over), solving the network after every change."""
+        """Run steps until ``target`` (or the run is over), solving the network after every change.
+
+        Parameters
+        ----------
+        target : int
+            The step to stop at.
+        progress : callable or None
+            Called as ``progress(step, target)`` whenever the engine pauses between chunks.
+        """
         sim = self.sim
         c = sim._c
         emb = sim._emb
@@ -326,7 +391,20 @@ class NetworkRun:
                 progress(int(c[engine.K]), target)
 
     def flows(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
-        """The flow in every network vessel (m^3/s) and every node's pressure (Pa) at the end of each step."""
+        """The flow in every network vessel (m^3/s) and every node's pressure (Pa) at the end of each step.
+
+        Parameters
+        ----------
+        steps : int
+            The steps of the run so far.
+
+        Returns
+        -------
+        flow : ndarray
+            (steps, vessels), m^3/s, signed from each vessel's ``frm`` node to its ``to`` node.
+        pressure : ndarray
+            (steps, nodes), Pa.
+        """
         k = np.asarray(self.log_k, dtype=np.int64)
         idx = np.searchsorted(k, np.arange(steps), side="right") - 1
         idx = np.maximum(idx, 0)

@@ -38,7 +38,35 @@ MAX_VESSELS = 2000
 
 
 class Territory(NamedTuple):
-    """A territory: its ``name``, the outlet vessel that roots its tree, its tissue volume (mL) and tree."""
+    """A territory: its ``name``, the outlet vessel that roots its tree, its tissue volume (mL) and tree.
+
+    Parameters
+    ----------
+    name : str
+        The territory's name (``"L_MCA"``).
+    vessel : int
+        Index of its outlet vessel in the network, the root of its tree.
+    tissue_ml : float
+        The tissue it supplies, mL; each terminal stands for an equal share.
+    kind : str
+        One of :data:`KINDS`: ``"symmetric"``, ``"asymmetric"`` or ``"file"``.
+    terminal_radius_mm : float or None
+        Terminal radius of a grown tree, mm (symmetric: its levels follow from it, unless ``levels``).
+    levels : int or None
+        Levels of a symmetric tree, when given instead of a terminal radius.
+    ratio : float or None
+        Radius ratio of a generated asymmetric tree (:func:`embolus.treegen.asymmetric_tree`).
+    spread : float
+        Random spread of that ratio (0: none).
+    path : str or None
+        The tree file of a ``"file"`` territory.
+
+    Examples
+    --------
+    >>> ter = willis().territories[2]
+    >>> ter.name, ter.kind, ter.tissue_ml, willis().vessel_ids[ter.vessel]
+    ('L_MCA', 'symmetric', 259.6, 'L_M1')
+    """
 
     name: str
     vessel: int  # index of its outlet vessel
@@ -55,9 +83,37 @@ class Territory(NamedTuple):
 class Network:
     """Vessels between named nodes, inlets with pressures, and territories on outlet vessels.
 
-    ``source`` names where it came from ("willis/complete" or a file path). Node and vessel
-    indices follow the file's order. ``inlet_mmhg[i]`` is a fixed pressure of inlet ``i``
-    (None: the scenario's pressure, trace or pulse), ``inlet_trace[i]`` a trace file.
+    Made by :func:`load`, :func:`willis` or :func:`parse`, which check it; node and vessel
+    indices follow the file's order.
+
+    Parameters
+    ----------
+    source : str
+        Where it came from: ``"willis/complete"`` (the anatomy and its variant) or a file path.
+    nodes : tuple of str
+        The node names.
+    vessel_ids : tuple of str
+        The vessel names.
+    frm, to : ndarray of int
+        Node index at each vessel's two ends; a flow is positive from ``frm`` to ``to``.
+    radius_mm, length_mm : ndarray of float
+        Each vessel's radius and length, mm.
+    inlets : ndarray of int
+        Node index of each inlet.
+    inlet_mmhg : tuple of (float or None)
+        A fixed pressure of each inlet, mmHg (None: the scenario's pressure, trace or pulse).
+    inlet_trace : tuple of (str or None)
+        A pressure trace file of each inlet (None: none).
+    territories : tuple of Territory
+        The territories, each on its own outlet vessel.
+
+    Examples
+    --------
+    >>> net = willis()
+    >>> net.source, net.n_vessels, len(net.nodes), [net.nodes[i] for i in net.inlets]
+    ('willis/complete', 20, 20, ['L_ICA_in', 'R_ICA_in', 'L_VA_in', 'R_VA_in'])
+    >>> net.vessel_ids[0], net.nodes[net.frm[0]], net.nodes[net.to[0]], float(net.radius_mm[0])
+    ('L_ICA', 'L_ICA_in', 'L_ICA_PCoA', 2.0)
     """
 
     source: str
@@ -74,6 +130,7 @@ class Network:
 
     @property
     def n_vessels(self) -> int:
+        """The number of network vessels, the territories' outlet vessels included."""
         return len(self.vessel_ids)
 
     @functools.cached_property
@@ -91,17 +148,40 @@ class Network:
 
     @property
     def territory_names(self) -> list[str]:
+        """The territories' names, in order."""
         return [t.name for t in self.territories]
 
     def vessel_index(self, name: str) -> int:
-        """Index of the vessel ``name``; raises InvalidValue naming the vessels otherwise."""
+        """Index of the vessel ``name``.
+
+        Parameters
+        ----------
+        name : str
+            A vessel id of the network (``"L_M1"``).
+
+        Returns
+        -------
+        int
+            Its index in :attr:`vessel_ids`.
+
+        Raises
+        ------
+        InvalidValue
+            For a name that is no vessel of the network, naming its vessels.
+        """
         if name not in self.vessel_ids:
             raise InvalidValue(f"inlet = {name!r}: no such vessel in the anatomy {self.source!r}; "
                                f"its vessels are {', '.join(self.vessel_ids)} (or 'aorta')")
         return self.vessel_ids.index(name)
 
     def inlet_vessels(self) -> np.ndarray:
-        """The vessels that touch an inlet node."""
+        """The vessels that touch an inlet node.
+
+        Returns
+        -------
+        ndarray of int
+            Their indices, in order.
+        """
         at = np.isin(self.frm, self.inlets) | np.isin(self.to, self.inlets)
         return np.flatnonzero(at)
 
@@ -415,6 +495,20 @@ def symmetric_levels(root_radius_mm: float, terminal_radius_mm: float, gamma: fl
     """Levels of the symmetric tree from ``root_radius_mm`` whose terminals come nearest (in log) to
     ``terminal_radius_mm``: 1 + round(gamma log2(r_0 / r_t)), at least 1.
 
+    Parameters
+    ----------
+    root_radius_mm : float
+        Radius of the root vessel, mm.
+    terminal_radius_mm : float
+        The terminal radius wanted, mm.
+    gamma : float
+        Murray's exponent of the tree (the paper's 3).
+
+    Returns
+    -------
+    int
+        The number of levels.
+
     Examples
     --------
     >>> symmetric_levels(0.5, 0.00984)
@@ -445,6 +539,32 @@ def count_vessels(net: Network, gamma: float = MURRAY_GAMMA, terminal_mm: float 
                   length_ratio: float = LENGTH_RATIO, viscosity: float = BLOOD_VISCOSITY) -> int:
     """Vessels of the forest of ``net``'s territory trees, its virtual root included.
 
+    Symmetric trees are counted without being built.
+
+    Parameters
+    ----------
+    net : Network
+        The network whose territory trees are counted.
+    gamma : float
+        Murray's exponent of the grown trees (the paper's 3).
+    terminal_mm : float or None
+        A terminal radius for every grown tree, mm (None: each territory's own).
+    length_ratio : float
+        Length-to-radius ratio of the grown trees' vessels (the paper's lambda = 10).
+    viscosity : float
+        Blood viscosity, Pa s.
+
+    Returns
+    -------
+    int
+        The number of vessels.
+
+    Raises
+    ------
+    InvalidValue
+        For a territory tree deeper than the forest engine runs, or a tree file whose root does
+        not match its outlet vessel.
+
     Examples
     --------
     >>> count_vessels(willis(), terminal_mm=0.3)
@@ -456,6 +576,29 @@ def count_vessels(net: Network, gamma: float = MURRAY_GAMMA, terminal_mm: float 
 def narrowest_mm(net: Network, gamma: float = MURRAY_GAMMA, terminal_mm: float | None = None,
                  length_ratio: float = LENGTH_RATIO, viscosity: float = BLOOD_VISCOSITY) -> float:
     """The narrowest vessel of the territory trees, mm.
+
+    Parameters
+    ----------
+    net : Network
+        The network whose territory trees are looked at.
+    gamma : float
+        Murray's exponent of the grown trees (the paper's 3).
+    terminal_mm : float or None
+        A terminal radius for every grown tree, mm (None: each territory's own).
+    length_ratio : float
+        Length-to-radius ratio of the grown trees' vessels (the paper's lambda = 10).
+    viscosity : float
+        Blood viscosity, Pa s.
+
+    Returns
+    -------
+    float
+        The smallest radius of any territory tree's vessel, mm.
+
+    Raises
+    ------
+    InvalidValue
+        As :func:`count_vessels`.
 
     Examples
     --------
@@ -494,8 +637,33 @@ def territory_trees(net: Network, gamma: float = MURRAY_GAMMA, length_ratio: flo
                     viscosity: float = BLOOD_VISCOSITY, terminal_mm: float | None = None) -> list[Tree]:
     """Each territory's tree; its root is the outlet vessel (radius and length from the network row).
 
-    ``terminal_mm`` replaces the terminal radius of every grown tree (smaller trees for tests).
-    A tree file's root must have the outlet vessel's radius and length.
+    A tree file's root must have the outlet vessel's radius and length. Trees are cached, and the
+    left and right territories of the same size share one.
+
+    Parameters
+    ----------
+    net : Network
+        The network whose territory trees are built.
+    gamma : float
+        Murray's exponent of the grown trees (the paper's 3).
+    length_ratio : float
+        Length-to-radius ratio of the grown trees' vessels (the paper's lambda = 10).
+    viscosity : float
+        Blood viscosity, Pa s.
+    terminal_mm : float or None
+        A terminal radius for every grown tree, mm, in place of each territory's own (larger:
+        smaller trees, for tests and previews).
+
+    Returns
+    -------
+    list of embolus.tree.Tree
+        One tree per territory, in order (in metres, as every :class:`~embolus.tree.Tree`).
+
+    Raises
+    ------
+    InvalidValue
+        For a tree deeper than the forest engine runs, or a tree file whose root does not match
+        its outlet vessel.
 
     Examples
     --------
@@ -529,6 +697,23 @@ def forest(trees: list[Tree], lengths_mm) -> Tree:
     The forest is one :class:`~embolus.tree.Tree` in breadth-first order: vessels 1 .. T are
     the territory roots, in order, and each territory's terminals are contiguous in tree order.
     The virtual root carries no flow: the engine starts every path at the territory roots.
+
+    Parameters
+    ----------
+    trees : list of embolus.tree.Tree
+        The territory trees, in order; all of one viscosity.
+    lengths_mm : sequence of float
+        The length of each tree's root (its outlet vessel), mm.
+
+    Returns
+    -------
+    embolus.tree.Tree
+        The forest.
+
+    Raises
+    ------
+    InvalidValue
+        When the forest would not fit in memory (:func:`embolus.tree.check_memory`).
 
     Examples
     --------
@@ -570,6 +755,18 @@ def forest(trees: list[Tree], lengths_mm) -> Tree:
 def territory_of_vessel(tree: Tree, n_territories: int) -> np.ndarray:
     """The territory (index) of every vessel of a :func:`forest`; -1 for its virtual root.
 
+    Parameters
+    ----------
+    tree : embolus.tree.Tree
+        A forest made by :func:`forest`.
+    n_territories : int
+        The number of trees in it.
+
+    Returns
+    -------
+    ndarray of int
+        One territory index per vessel.
+
     Examples
     --------
     >>> territory_of_vessel(forest([symmetric_tree(2), symmetric_tree(1)], [5.0, 5.0]), 2).tolist()
@@ -586,8 +783,26 @@ def territory_of_vessel(tree: Tree, n_territories: int) -> np.ndarray:
 # ---- the exact solve ---------------------------------------------------------------------------------------
 
 class Solution(NamedTuple):
-    """Node pressures (Pa), signed vessel flows (m^3/s, from -> to), and each territory's ``z``: the
-    network's resistance seen at its root's upstream node (Pa s/m^3; 0 at an inlet or a still node)."""
+    """The network solved: what :func:`solve` returns.
+
+    Parameters
+    ----------
+    pressure : ndarray
+        The pressure of every node, Pa.
+    flow : ndarray
+        The flow in every vessel, m^3/s, positive from its ``frm`` node to its ``to`` node; an
+        outlet vessel carries its territory tree's flow.
+    z : ndarray
+        Each territory's ``z``: the network's resistance seen at its root's upstream node,
+        Pa s/m^3 (0 at an inlet or a still node).
+
+    Examples
+    --------
+    >>> net = willis()
+    >>> s = solve(net, conductances(net), np.full(6, 1e-9), np.full(4, 13332.2), 0.0)
+    >>> s.pressure.shape, s.flow.shape, s.z.shape
+    ((20,), (20,), (6,))
+    """
 
     pressure: np.ndarray
     flow: np.ndarray
@@ -600,6 +815,7 @@ def conductances(net: Network, viscosity: float = BLOOD_VISCOSITY) -> np.ndarray
     Parameters
     ----------
     net : Network
+        The network.
     viscosity : float
         Blood viscosity, Pa s.
 
@@ -623,6 +839,7 @@ def solve(net: Network, g_vessel: np.ndarray, g_tree: np.ndarray, p_inlet: np.nd
     Parameters
     ----------
     net : Network
+        The network.
     g_vessel : ndarray
         Conductance of each network vessel, m^3/(Pa s); 0 for a blocked one (outlet entries unused).
     g_tree : ndarray
@@ -698,6 +915,7 @@ def inlet_pressures(net: Network, scenario, n_steps: int, start: int = 0) -> np.
     Parameters
     ----------
     net : Network
+        The network.
     scenario : embolus.Scenario
         Gives the pressure of the inlets that name none, and the time step.
     n_steps, start : int
@@ -707,6 +925,11 @@ def inlet_pressures(net: Network, scenario, n_steps: int, start: int = 0) -> np.
     -------
     ndarray
         (steps, inlets), mmHg.
+
+    Raises
+    ------
+    InvalidValue
+        For a pressure trace that cannot be read (naming the file).
 
     Examples
     --------
