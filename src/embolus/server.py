@@ -208,6 +208,13 @@ class Notices:
         self._lock = threading.Lock()
 
     def add(self, text: str) -> None:
+        """Print ``text`` as one line (its whitespace runs made single spaces) and keep it, numbered.
+
+        Parameters
+        ----------
+        text : str
+            The message.
+        """
         text = " ".join(str(text).split())
         with self._lock:
             self._count += 1
@@ -222,6 +229,7 @@ class Notices:
 
     @property
     def count(self) -> int:
+        """How many messages were added in all (the dashboard keeps only the latest)."""
         return self._count
 
 
@@ -320,7 +328,28 @@ class Follower(_Feed):
 
     @staticmethod
     def parse_line(text: str, header: list[str], number: int) -> dict:
-        """One data line as a detection; ValueError naming the column when a value is not a number."""
+        """One data line as a detection.
+
+        Parameters
+        ----------
+        text : str
+            The line, without its newline.
+        header : list of str
+            The file's column names.
+        number : int
+            The line's number in the file (from 1), for the id of a line without one.
+
+        Returns
+        -------
+        dict
+            ``time_s`` (s) and ``diameter_um`` (um) or ``radius_mm`` (mm) where given, and ``id``.
+
+        Raises
+        ------
+        ValueError
+            Naming the column when a value is not a number, or when the line is not CSV or has
+            not one value per column.
+        """
         try:
             cells = [c.strip() for c in next(csv.reader([text]))]
         except csv.Error as exc:
@@ -340,12 +369,26 @@ class Follower(_Feed):
         return item
 
     def check_header(self, header: list[str]) -> str | None:
+        """What is wrong with the followed file's header, or None when it names one size column.
+
+        Parameters
+        ----------
+        header : list of str
+            The file's column names.
+
+        Returns
+        -------
+        str or None
+            The message, when the header names neither or both of ``diameter_um`` and ``radius_mm``.
+        """
         sizes = [c for c in self.SIZE if c in header]
         if len(sizes) != 1:
             return f"its header must name one of {' or '.join(self.SIZE)} (it names: {', '.join(header)})"
         return None
 
     def feed(self):
+        """Follow the file until ``stop()``: wait for it to appear, submit each complete new line,
+        start again from its top when it is replaced or shortened."""
         fh, waited = None, False
         while not self._halt.is_set():
             if fh is None:
@@ -462,10 +505,24 @@ class Replayer(_Feed):
 
     @staticmethod
     def items(times, radii) -> list[dict]:
-        """The rows of an emboli file as detections, with ids ``replay-1``, ``replay-2``, ..."""
+        """The rows of an emboli file as detections, with ids ``replay-1``, ``replay-2``, ...
+
+        Parameters
+        ----------
+        times : sequence of float
+            Arrival times, s.
+        radii : sequence of float
+            Radii, mm (as :func:`embolus.inputs.load_emboli` gives them).
+
+        Returns
+        -------
+        list of dict
+            One detection per row: ``time_s``, ``radius_mm`` and ``id``.
+        """
         return [{"time_s": float(t), "radius_mm": float(r), "id": f"replay-{k}"} for k, (t, r) in enumerate(zip(times, radii), 1)]
 
     def feed(self):
+        """Submit each detection when the clock passes its time, and move the data clock, until ``stop()``."""
         origin = self.monitor.now_s()
         start = time.monotonic()
         pending = list(self.detections)
