@@ -1,7 +1,7 @@
 """The network side of a run on an anatomy: the exact solve after every change, and emboli in the arteries.
 
 :class:`embolus.simulation.Simulation` runs the territory trees in the compiled engine (one
-forest, :class:`embolus.engine.Forest`) and hands the network to a :class:`NetworkRun`:
+forest, ``embolus.engine.Forest``) and hands the network to a :class:`NetworkRun`:
 
 * before each step with arrivals, the new emboli travel through the network (from the inlets
   in proportion to their flow, or from one named vessel) following the signed flows, and each

@@ -27,11 +27,13 @@ from .tree import Tree, check_memory, poiseuille_resistance, symmetric_tree
 from .units import MM
 from .validation import RANGES, InvalidType, InvalidValue, check_range, check_real
 
-#: the built-in anatomies (``--anatomy willis``) and their variants
+#: the built-in anatomies (``--anatomy willis``)
 BUILTIN = ("willis",)
+#: the variants of the built-in Circle of Willis (``--variant``; docs/anatomy.md, "Variants")
 VARIANTS = ("complete", "no-acoa", "no-pcoa-left", "no-pcoa-right", "no-pcoa-both", "fetal-pca-left", "no-a1-left")
 #: terminal radius of the built-in territory trees, mm: the paper's end arterioles (MODEL.md section 1)
 WILLIS_TERMINAL_MM = 0.5 * 2.0 ** (-17 / 3)
+#: the kinds of territory tree: grown symmetric, generated asymmetric, read from a tree file
 KINDS = ("symmetric", "asymmetric", "file")
 #: the most vessels a network file may hold: it is solved densely after every change
 MAX_VESSELS = 2000
@@ -162,7 +164,7 @@ class Network:
         Returns
         -------
         int
-            Its index in :attr:`vessel_ids`.
+            Its index in ``vessel_ids``.
 
         Raises
         ------
@@ -713,7 +715,7 @@ def forest(trees: list[Tree], lengths_mm) -> Tree:
     Raises
     ------
     InvalidValue
-        When the forest would not fit in memory (:func:`embolus.tree.check_memory`).
+        When the forest would not fit in memory (``embolus.tree.check_memory``).
 
     Examples
     --------

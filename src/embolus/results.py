@@ -454,7 +454,7 @@ class RunResult(Result):
         tree : Tree, optional
             The tree, for its labels.
         anatomy : dict, optional
-            The per-territory inputs (see :func:`territory_summaries`, with ``in_tree``,
+            The per-territory inputs (see ``territory_summaries``, with ``in_tree``,
             ``vessel_ids`` and the network ``flow`` per step): they add ``territories`` and the
             whole brain's ``tissue_ml_over_threshold`` to the summary, and a ``territory``
             dimension to the dataset.

@@ -189,7 +189,7 @@ class Notices:
     Parameters
     ----------
     stream : file or None
-        Where each message is printed, prefixed ``embolus: ``; None prints nothing.
+        Where each message is printed, prefixed ``embolus:``; None prints nothing.
     keep : int
         How many of the latest messages the dashboard shows.
 
@@ -512,7 +512,7 @@ class Replayer(_Feed):
         times : sequence of float
             Arrival times, s.
         radii : sequence of float
-            Radii, mm (as :func:`embolus.inputs.load_emboli` gives them).
+            Radii, mm (as ``embolus.inputs.load_emboli`` gives them).
 
         Returns
         -------

@@ -557,7 +557,28 @@ class Simulation:
 
 
 class Snapshot:
-    """A run kept compactly, from :meth:`Simulation.snapshot`; :meth:`restore` gives it back."""
+    """A run kept compactly, from :meth:`Simulation.snapshot`; :meth:`restore` gives it back.
+
+    Parameters
+    ----------
+    sim : Simulation
+        The run to keep; it may go on afterwards without changing the snapshot.
+    base : Snapshot or None
+        A snapshot of a run on the same tree: the flow arrays are kept as their differences from
+        it (a few entries per blocked vessel). None: they are kept whole.
+
+    Raises
+    ------
+    InvalidValue
+        When ``base`` is a snapshot of a run on another tree.
+
+    Examples
+    --------
+    >>> sim = Simulation(Scenario(levels=6), seed=1, shower=False)
+    >>> kept = Snapshot(sim.add_emboli([1.0], [0.3]).advance(2.0))
+    >>> sim.advance(10.0).now_s, kept.now_s, kept.restore().now_s
+    (10.0, 2.0, 2.0)
+    """
 
     def __init__(self, sim: Simulation, base: Snapshot | None = None):
         memo = sim._shared()
@@ -578,7 +599,13 @@ class Snapshot:
         return self._shell.now_s
 
     def restore(self) -> Simulation:
-        """An independent run in the state kept (the snapshot stays as it is)."""
+        """An independent run in the state kept (the snapshot stays as it is).
+
+        Returns
+        -------
+        Simulation
+            The run, which can be advanced, fed and finished like any other.
+        """
         sim = copy.deepcopy(self._shell, memo=self._shell._shared())
         if self._base is None:
             arrays = [a.copy() for a in self._flow]
