@@ -2,6 +2,7 @@
 
     python benchmarks/bench_monitor.py                # about 3 minutes; needs both cores free for honest numbers
     python benchmarks/bench_monitor.py --sustain 600  # the 10 per second stream for 10 min instead of 60 s
+    python benchmarks/bench_monitor.py --sizes paper  # the paper's bubbles (uniform radius to 0.3 mm): many held
 
 The monitor runs as `embolus monitor` runs it: the wall clock, 100 members, seed 1, the default
 workers (one thread per CPU) and --max-late 120. Detections are sized like the example case
@@ -41,17 +42,19 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 class Stream:
-    """Detections sized like the example case, each timed a little before it is sent."""
+    """Detections sized like the example case (or uniform on [0, 0.3] mm, the paper's), each timed a
+    little before it is sent."""
 
-    def __init__(self, seed: int = 0):
-        self.radii = load_emboli(str(ROOT / "examples" / "emboli.csv"))[1]
+    def __init__(self, sizes: str = "example", seed: int = 0):
+        self.radii = load_emboli(str(ROOT / "examples" / "emboli.csv"))[1] if sizes == "example" else None
         self.rng = np.random.default_rng(seed)
         self.count = 0
 
     def next(self, now: float, delay: float | None = None) -> dict:
         self.count += 1
         delay = self.rng.uniform(0.2, 2.0) if delay is None else delay
-        return {"time_s": max(now - delay, 0.0), "radius_mm": float(self.rng.choice(self.radii)), "id": f"d{self.count}"}
+        r = self.rng.choice(self.radii) if self.radii is not None else self.rng.uniform(0.0, 0.3)
+        return {"time_s": max(now - delay, 0.0), "radius_mm": float(r), "id": f"d{self.count}"}
 
 
 def peak_gb() -> float:
@@ -73,13 +76,15 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sustain", type=float, default=60.0, help="seconds of the 10 per second stream (default 60)")
     ap.add_argument("--members", type=int, default=100)
+    ap.add_argument("--sizes", choices=("example", "paper"), default="example",
+                    help="sizes of the detections: the example case's (default) or the paper's uniform [0, 0.3] mm")
     args = ap.parse_args()
     embolus.simulate(embolus.Scenario(levels=6, root_radius=0.1, r_max=0.05, n_emboli=10), seed=0)  # compile / load kernels
     print(f"embolus {embolus.__version__}, Python {platform.python_version()}, {platform.machine()}, "
           f"{os.cpu_count()} cores; {time.strftime('%Y-%m-%d')}\n")
     folder = Path(tempfile.mkdtemp(prefix="embolus-bench-monitor-"))
     journal = folder / "case.jsonl"
-    stream = Stream()
+    stream = Stream(args.sizes)
     members = args.members
     t0 = time.perf_counter()
     m = Monitor(embolus.Scenario(), journal=journal, members=members, seed=1)
@@ -92,7 +97,7 @@ def main():
     m.wait_forecast(timeout_s=600)
     t_history = time.perf_counter() - t0
     print(f"- paper's tree, {members} members, {m.workers} worker threads, wall clock, --max-late 120 "
-          f"(snapshots every {m.snapshot_every_s:g} s)")
+          f"(snapshots every {m.snapshot_every_s:g} s); detections sized like {args.sizes!r}")
     print(f"- start-up to the first (empty) forecast: {t_start:.2f} s; a history of 300 detections over 110 s in one request, "
           f"to the full forecast: {t_history:.2f} s")
 

@@ -50,6 +50,8 @@ MIN_MEMBERS = 10
 MAX_ITEMS = 100_000
 #: under the wall clock, how far (s) ahead of the clock a detection may be timed (the clocks of two machines differ)
 EARLY_S = 60.0
+#: detections without a time are checked, before they are stamped, as if stamped this much (s) after the call
+STAMP_MARGIN_S = 1.0
 #: how often (s) idle workers bring the members up to the clock
 TICK_S = 1.0
 #: while members finish, the forecast's band is made again at most this often (s)
@@ -196,6 +198,7 @@ class Monitor:
         self._arrays = (np.array(self._times), np.array(self._radii))
         self._version = 0  # anything the workers may act on
         self._changes = 0  # anything a reader of the forecast may want to see (wait_change)
+        self._inflight = 0  # calls of submit under way
         self._members = [None] * members
         self._base = self._probe.snapshot()  # a run at its start: every member's snapshots are kept against it
         self._busy: set[int] = set()
@@ -326,6 +329,20 @@ class Monitor:
             raise InvalidValue(f"emboli: {len(items)} detections in one call; at most {MAX_ITEMS} are taken at once")
         checked = [check_detection(f"emboli[{i}]", item) for i, item in enumerate(items)]
         self._raise_failure()
+        with self._cond:
+            self._inflight += 1  # the members wait: taking detections comes first
+        try:
+            return self._take(checked)
+        finally:
+            with self._cond:
+                self._inflight -= 1
+                if not self._inflight:
+                    self._version += 1
+                    self._cond.notify_all()
+
+    def _take(self, checked: list) -> dict:
+        stamp_bound = self.now_s() + STAMP_MARGIN_S  # the latest time a detection without one may get, most likely
+        self._check_runs(checked, stamp_bound)  # outside the lock: it asks the system for its free memory
         with self._accept:
             now = self.now_s()
             ids = {}  # this call's new ids
@@ -355,11 +372,8 @@ class Monitor:
                 if d.time_s is None:
                     record["stamped"] = True
                 new.append(record)
-            if new:
-                try:
-                    self._probe.check_emboli([r["time_s"] for r in new], [r["radius_mm"] for r in new], known=len(self._times))
-                except (InvalidValue, InvalidType) as exc:
-                    raise type(exc)(f"emboli: {exc}") from None
+            if now > stamp_bound and any(d.time_s is None for d in checked):  # a long wait for the lock: again
+                self._check_runs(checked, now)
             ticket = self.journal.write(new)  # a repeat waits for its first to be on disk, too
             for r in new:
                 self._accept_record(r)
@@ -374,6 +388,15 @@ class Monitor:
                 self._changes += 1
                 self._cond.notify_all()
         return {"accepted": len(new), "duplicates": duplicates, "emboli": total}
+
+    def _check_runs(self, checked: list, stamp_s: float) -> None:
+        """Refuse detections a run could not take (too many steps, too much memory), as a run would."""
+        if checked:
+            try:
+                self._probe.check_emboli([stamp_s if d.time_s is None else d.time_s for d in checked],
+                                         [d.radius_mm for d in checked], known=len(self._times))
+            except (InvalidValue, InvalidType) as exc:
+                raise type(exc)(f"emboli: {exc}") from None
 
     def detections(self) -> list[dict]:
         """Every accepted detection (``time_s``, ``radius_mm``, ``id``...), in the order accepted."""
@@ -435,6 +458,8 @@ class Monitor:
                 n, arrays = self._n, self._arrays
             waiting = min(self._times[n:], default=math.inf)  # accepted, not yet on disk
         with self._cond:
+            if self._inflight:
+                return None
             self._start_generation(n)
             g = self._gen
             recs = self._recs[g]
