@@ -358,3 +358,23 @@ def test_a_hand_edited_journal_is_held_to_what_the_monitor_accepts(tmp_path):
     with pytest.raises(InvalidValue, match=r"detection 1.radius_mm = -0.\d+: must not be below 0"):
         Journal.open(path, SMALL, members=1, clock="data")
     assert path.read_text() == text
+
+
+def test_before_a_restarted_monitor_has_its_forecast_it_says_nothing_is_known(tmp_path, monkeypatch):
+    import threading
+
+    from embolus import monitor
+
+    path = tmp_path / "j.jsonl"
+    with Monitor(SMALL, journal=path, members=2, seed=1, clock="data") as m:
+        m.submit(example(20))
+        done = m.wait_forecast(timeout_s=300)
+    go = threading.Event()
+    forecast = monitor._Member.forecast
+    monkeypatch.setattr(monitor._Member, "forecast", lambda self, scenario: go.wait(60) and forecast(self, scenario))
+    with Monitor(SMALL, journal=path, members=2, clock="data") as again:
+        f = again.forecast()  # the members are replaying the journal
+        assert (f["accepted"], f["emboli"], f["members_done"]) == (20, 0, 0)
+        assert f["blocked_fraction"] == {"mean": None, "lo": None, "hi": None} and f["forecast"]["mean"] == []
+        go.set()
+        assert again.wait_forecast(timeout_s=300) == done

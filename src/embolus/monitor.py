@@ -528,11 +528,12 @@ class Monitor:
                 self._cond.notify_all()
 
     # the forecast
-    def _served_records(self):
+    def _served_records(self) -> tuple[int | None, list]:
+        """(the detections the served forecast covers: None before it is made, its members' records)."""
         with self._cond:
             g = self._served
-            if g is None or g == 0:
-                return 0, []
+            if not g:
+                return g, []
             recs = self._recs[g]
             return g, [recs[k] for k in sorted(recs)]
 
@@ -606,17 +607,21 @@ class Monitor:
             max_points = check_range("max_points", max_points, "axis_points")
         self._raise_failure()
         now = self.now_s()
-        g, records = self._served_records()
+        served, records = self._served_records()
+        g = served or 0
         dt = self.scenario.dt
         i = max(int(steps_at_or_after(np.array([now]), dt)[0]) - 1, 0)  # the last step before now
         out = {"now_s": now, "emboli": g, "accepted": len(self._times), "members": self.members,
-               "members_done": len(records) if records else (self.members if g == 0 else 0), "seed": self.seed,
+               "members_done": len(records) if records else (self.members if served == 0 else 0), "seed": self.seed,
                "version": __version__, "clock": self.clock, "max_late_s": self.max_late_s}
         thresholds = [f"{t * 60:g}" for t in self.scenario.thresholds]
-        if not records:
-            zero = {"mean": 0.0, "lo": 0.0, "hi": 0.0}
-            out.update(blocked_fraction=zero, forecast={"time_s": [i * dt], "mean": [0.0], "lo": [0.0], "hi": [0.0]},
-                       over_threshold={t: dict(zero) for t in thresholds},
+        if not records:  # no detection yet: nothing blocked; or none of the forecast made yet (a restart): not known
+            v = 0.0 if served == 0 else None
+            known = {"mean": v, "lo": v, "hi": v}
+            out.update(blocked_fraction=known,
+                       forecast={"time_s": [i * dt], "mean": [v], "lo": [v], "hi": [v]} if served == 0 else
+                       {"time_s": [], "mean": [], "lo": [], "hi": []},
+                       over_threshold={t: dict(known) for t in thresholds},
                        clear_time_s={"mean": None, "lo": None, "hi": None})
             return out
         done, band = self._curves(g, records, latest)
