@@ -355,7 +355,7 @@ def test_a_hand_edited_journal_is_held_to_what_the_monitor_accepts(tmp_path):
         m.submit(example(2))
     text = path.read_text().replace('"radius_mm": ', '"radius_mm": -', 1)
     path.write_text(text)
-    with pytest.raises(InvalidValue, match=r"detection 1.radius_mm = -0.\d+: must not be below 0"):
+    with pytest.raises(InvalidValue, match=r"line 2: detection.radius_mm = -0.\d+: must not be below 0"):
         Journal.open(path, SMALL, members=1, clock="data")
     assert path.read_text() == text
 

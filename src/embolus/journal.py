@@ -26,7 +26,7 @@ import numpy as np
 
 from ._version import __version__
 from .fileio import atomic_path, check_writable
-from .inputs import ID_CHARS, ID_MAX, check_detection
+from .inputs import check_detection
 from .scenario import Scenario
 from .simulation import check_seed, new_seed
 from .validation import InvalidType, InvalidValue, check_choice, check_range
@@ -62,14 +62,19 @@ def _lock(fh, where: str) -> None:
 
 
 def _is_record(r) -> bool:
+    """A detection (its values checked by :func:`_check_values`) or a clock move."""
     if not isinstance(r, dict):
         return False
     if "clock_s" in r:
         return isinstance(r["clock_s"], (int, float)) and math.isfinite(r["clock_s"])
-    ident = r.get("id")
-    return (isinstance(r.get("time_s"), (int, float)) and isinstance(r.get("radius_mm"), (int, float))
-            and math.isfinite(r["time_s"]) and math.isfinite(r["radius_mm"])
-            and (ident is None or (isinstance(ident, str) and 0 < len(ident) <= ID_MAX and ID_CHARS.issuperset(ident))))
+    return isinstance(r.get("time_s"), (int, float)) and isinstance(r.get("radius_mm"), (int, float))
+
+
+def _check_values(where: str, records) -> None:
+    """Hold every detection of ``records`` to what the monitor accepts (a hand-edited journal too)."""
+    for r in records:
+        if "clock_s" not in r:
+            check_detection(where, {**r, "diameter_um": None})
 
 
 class Journal:
@@ -223,14 +228,13 @@ class Journal:
                     raise InvalidValue(f"{where}: not a journal of embolus (its first line is not a journal's header)")
                 raise InvalidValue(f"{where}: line {i + 1} is not a record of the journal; the journal is damaged "
                                    "(it is kept as it is)")
+            if i > 0:
+                _check_values(f"{where}: line {i + 1}: detection", value["records"])
             parsed.append(value)
         if not parsed:
             raise InvalidValue(f"{where}: not a journal of embolus (it has no header line)")
         header = parsed[0]
         records = [r for batch in parsed[1:] for r in batch["records"]]
-        for i, r in enumerate(records):  # a hand-edited journal is held to what the monitor accepts
-            if "clock_s" not in r:
-                check_detection(f"{where}: detection {i + 1}", {"time_s": None, **r, "diameter_um": None})
         recovered = None
         if cut is not None:
             fh.truncate(good)
@@ -281,6 +285,7 @@ class Journal:
         records = list(records)
         if not all(map(_is_record, records)):
             raise InvalidValue("records: each must be a detection (time_s, radius_mm, optional id) or a clock move (clock_s)")
+        _check_values("records: detection", records)
         with self._lock:
             if not records:
                 return self._written
@@ -320,14 +325,6 @@ class Journal:
     def detections(self) -> list[dict]:
         """Every accepted detection, in journal order (the order in which they were accepted)."""
         return [r for r in self.records() if "time_s" in r]
-
-    def emboli(self) -> tuple[np.ndarray, np.ndarray]:
-        """The detections as an emboli file gives them: (time, s; radius, mm), by time, ties in journal order."""
-        det = self.detections()
-        t = np.array([d["time_s"] for d in det], dtype=float)
-        r = np.array([d["radius_mm"] for d in det], dtype=float)
-        order = np.argsort(t, kind="stable")
-        return t[order], r[order]
 
     def write_emboli(self, path) -> Path:
         """Write the detections as an emboli file (``time_s``, ``radius_mm``, ``id``) that ``--emboli``
