@@ -11,6 +11,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from embolus import Scenario
 from embolus.ensemble import run_ensemble
@@ -378,3 +380,24 @@ def test_before_a_restarted_monitor_has_its_forecast_it_says_nothing_is_known(tm
         assert f["blocked_fraction"] == {"mean": None, "lo": None, "hi": None} and f["forecast"]["mean"] == []
         go.set()
         assert again.wait_forecast(timeout_s=300) == done
+
+
+@settings(max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(late=st.floats(0.0, 200.0), every=st.floats(1.0, 90.0), batch=st.integers(1, 7), seed=st.integers(0, 2**16),
+       clock_moves=st.booleans())
+def test_any_lateness_snapshot_interval_and_batching_give_the_ensemble(tmp_path_factory, late, every, batch, seed,
+                                                                       clock_moves):
+    folder = tmp_path_factory.mktemp("any")
+    items = shuffled_within(example(40), late / 2, seed)  # each at most late / 2 behind the latest before it
+    rigid = Scenario(levels=7, deformable=False, thresholds=(1.0, 5.0))  # held emboli: the flow state matters
+    with Monitor(rigid, journal=folder / "j.jsonl", members=2, seed=seed, clock="data", max_late_s=late,
+                 snapshot_every_s=every, workers=2) as m:
+        latest = 0.0
+        for i in range(0, len(items), batch):
+            m.submit(items[i:i + batch])
+            latest = max([latest] + [d["time_s"] for d in items[i:i + batch]])
+            if clock_moves:  # the clock a little ahead of the detections, still within max_late_s
+                m.set_clock(max(latest + late / 2, m.now_s()))
+            m.wait_forecast(members_done=1, timeout_s=300)  # the members run ahead between batches
+        m.wait_forecast(timeout_s=300)
+        assert_same_ensemble(m.ensemble().dataset, reference(m, folder, rigid))
