@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from embolus import Scenario
+from embolus import EnsembleResult, Scenario, open_result
 from embolus.ensemble import run_ensemble
 from embolus.inputs import load_emboli
 from embolus.journal import Journal
@@ -70,6 +70,8 @@ def test_shuffled_detections_give_the_ensemble_of_them_bit_for_bit(tmp_path):
     assert f["forecast"]["mean"] == ref["mean_blocked_fraction"].values[i:].tolist()
     assert f["blocked_fraction"]["mean"] == ref["mean_blocked_fraction"].values[i]
     assert f["forecast"]["hi"] == ref["blocked_fraction_p97_5"].values[i:].tolist()
+    assert f["forecast"]["lo"] == ref["blocked_fraction_p2_5"].values[i:].tolist()
+    assert f["forecast"]["time_s"] == ref["time"].values[i:].tolist()
     for j, key in enumerate(f["over_threshold"]):
         assert f["over_threshold"][key]["mean"] == float(np.mean(ref["over_threshold"].values[:, j]))
     assert f["clear_time_s"]["mean"] == float(np.nanmean(ref["t_clear_s"].values))
@@ -103,6 +105,10 @@ def test_the_forecast_grows_member_by_member_and_only_the_clock_moves_it_on(tmp_
         assert full["members_done"] == MIN_MEMBERS + 4
         m.set_clock(full["now_s"] + 60.0)
         later = m.forecast()
+        saved = m.ensemble().to_netcdf(tmp_path / "forecast.nc")
+    again = open_result(saved)
+    assert isinstance(again, EnsembleResult) and again.members == MIN_MEMBERS + 4
+    assert again.dataset.attrs["source"] == "embolus monitor" and again.dataset.attrs["emboli"] == 40
     assert later["now_s"] == full["now_s"] + 60.0
     assert len(full["forecast"]["mean"]) > 100
     assert later["forecast"]["mean"] == full["forecast"]["mean"][60:]

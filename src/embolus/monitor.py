@@ -568,7 +568,8 @@ class Monitor:
         if not records:
             return None
         ds = add_band(records_to_dataset(records, self.scenario))
-        ds.attrs = study_attrs("monitor", self.scenario, self.seed, self.members, emboli=g, members_done=len(records))
+        ds.attrs = study_attrs("ensemble", self.scenario, self.seed, self.members, source="embolus monitor",
+                               journal=str(self.journal.path), emboli=g, members_done=len(records))
         return EnsembleResult(ds, self.scenario)
 
     def forecast(self, *, max_points: int | None = None) -> dict:
