@@ -407,3 +407,30 @@ def test_any_lateness_snapshot_interval_and_batching_give_the_ensemble(tmp_path_
             m.wait_forecast(members_done=1, timeout_s=300)  # the members run ahead between batches
         m.wait_forecast(timeout_s=300)
         assert_same_ensemble(m.ensemble().dataset, reference(m, folder, rigid))
+
+
+JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+                    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3),
+                    max_leaves=8)
+FIELDS = st.dictionaries(st.sampled_from(["time_s", "diameter_um", "radius_mm", "id", "other"]),
+                         JSON | st.floats(-1e7, 1e7) | st.text(alphabet="ab1._:-/ ", max_size=70), max_size=5)
+
+
+@pytest.fixture(scope="module")
+def hostile(tmp_path_factory):
+    with Monitor(SMALL, journal=tmp_path_factory.mktemp("hostile") / "j.jsonl", members=1, seed=1, clock="data",
+                 max_late_s=86_400) as m:
+        yield m
+
+
+@settings(max_examples=150)
+@given(request=JSON | FIELDS | st.lists(FIELDS, max_size=4))
+def test_any_request_is_taken_whole_or_refused_in_one_line(hostile, request):
+    before = len(hostile.detections())
+    try:
+        ack = hostile.submit(request)
+    except (InvalidValue, InvalidType) as exc:
+        assert "\n" not in str(exc) and len(str(exc)) < 300
+        assert len(hostile.detections()) == before
+    else:
+        assert len(hostile.detections()) == before + ack["accepted"] == ack["emboli"]

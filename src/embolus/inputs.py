@@ -89,9 +89,9 @@ def _item_number(where: str, name: str, value, low: float = 0.0) -> float:
     except OverflowError:  # a whole number too large for a float
         x = math.inf
     if not math.isfinite(x):
-        raise InvalidValue(f"{where}.{name} = {value!r}: must be a finite number")
+        raise InvalidValue(f"{where}.{name} = {value!r:.40}: must be a finite number")
     if x < low:
-        raise InvalidValue(f"{where}.{name} = {value!r}: must not be below {low:g}")
+        raise InvalidValue(f"{where}.{name} = {value!r:.40}: must not be below {low:g}")
     return x
 
 
@@ -134,7 +134,7 @@ def check_detection(where: str, item) -> Detection:
     if time_s is not None:
         time_s = _item_number(where, "time_s", time_s)
         if outside(np.array([time_s]), "time_s")[0]:
-            raise InvalidValue(f"{where}.time_s = {item['time_s']!r}: {range_rule('time_s')}")
+            raise InvalidValue(f"{where}.time_s = {item['time_s']!r:.40}: {range_rule('time_s')}")
     present = [c for c in SIZE_COLUMNS if item.get(c) is not None]
     if len(present) != 1:
         raise InvalidValue(f"{where}.{' or '.join(SIZE_COLUMNS)}: {size_problem(present)}")
@@ -142,7 +142,7 @@ def check_detection(where: str, item) -> Detection:
     size = _item_number(where, column, item[column])
     radius = float(np.float64(size) * TO_RADIUS_MM[column])  # as a file's column is scaled
     if outside(np.array([radius]), "r_min")[0]:
-        raise InvalidValue(f"{where}.{column} = {item[column]!r}: {range_rule('r_min', TO_RADIUS_MM[column])}")
+        raise InvalidValue(f"{where}.{column} = {item[column]!r:.40}: {range_rule('r_min', TO_RADIUS_MM[column])}")
     ident = item.get("id")
     if ident is not None:
         if not isinstance(ident, str):
