@@ -434,3 +434,27 @@ def test_any_request_is_taken_whole_or_refused_in_one_line(hostile, request):
         assert len(hostile.detections()) == before
     else:
         assert len(hostile.detections()) == before + ack["accepted"] == ack["emboli"]
+
+
+def test_rows_of_a_followed_csv_go_through_the_same_checks(tmp_path):
+    import csv
+
+    from embolus.inputs import check_detection
+
+    path = tmp_path / "live.csv"
+    path.write_text("time_s,diameter_um,id\n12.5, 40,a\n13,,b\n14,abc,c\n,30,\n")
+    rows = list(csv.DictReader(path.open()))
+    assert check_detection("line 2", rows[0], text=True) == check_detection("x", {"time_s": 12.5, "diameter_um": 40, "id": "a"})
+    with pytest.raises(InvalidValue, match="line 3.diameter_um or radius_mm: missing: give one of them"):
+        check_detection("line 3", rows[1], text=True)
+    with pytest.raises(InvalidValue, match="line 4.diameter_um = 'abc': is not a number"):
+        check_detection("line 4", rows[2], text=True)
+    last = check_detection("line 5", rows[3], text=True)
+    assert last.time_s is None and last.id is None and last.radius_mm == 30 * 0.5e-3
+    t, r = load_emboli(str(write_rows(tmp_path / "file.csv", rows[:1])))
+    assert (t[0], r[0]) == (12.5, check_detection("line 2", rows[0], text=True).radius_mm)
+
+
+def write_rows(path, rows):
+    path.write_text("time_s,diameter_um\n" + "".join(f"{r['time_s']},{r['diameter_um']}\n" for r in rows))
+    return path

@@ -95,7 +95,27 @@ def _item_number(where: str, name: str, value, low: float = 0.0) -> float:
     return x
 
 
-def check_detection(where: str, item) -> Detection:
+def _from_text(where: str, row: dict) -> dict:
+    """A row of a CSV file (text cells) as a detection's fields: numbers parsed, empty cells absent."""
+    out = dict(row)
+    for name in ("time_s", *SIZE_COLUMNS, "id"):
+        cell = out.get(name)
+        if not isinstance(cell, str):
+            continue
+        cell = cell.strip()
+        if cell == "":
+            out[name] = None
+        elif name == "id":
+            out[name] = cell
+        else:
+            try:
+                out[name] = float(cell)
+            except ValueError:
+                raise InvalidValue(f"{where}.{name} = {cell[:40]!r}: is not a number") from None
+    return out
+
+
+def check_detection(where: str, item, *, text: bool = False) -> Detection:
     """One detection given as a mapping (a JSON object), checked as a row of an emboli file is:
     ``time_s`` (optional here), exactly one of ``diameter_um`` (um) or ``radius_mm`` (mm), and an
     optional ``id`` (1 to :data:`ID_MAX` letters, digits or ``._:-``). Other keys are ignored, as
@@ -107,6 +127,9 @@ def check_detection(where: str, item) -> Detection:
         How the error messages name the item, e.g. ``"emboli[3]"``.
     item : dict
         The detection.
+    text : bool
+        The values are a CSV row's cells (strings, such as ``csv.DictReader`` gives): numbers are
+        parsed from them, and an empty cell is a field not given.
 
     Returns
     -------
@@ -126,10 +149,14 @@ def check_detection(where: str, item) -> Detection:
     Traceback (most recent call last):
     ...
     embolus.validation.InvalidValue: emboli[1].radius_mm = -1: must not be below 0
+    >>> check_detection("line 7", {"time_s": " 3.5", "diameter_um": "20", "id": ""}, text=True).radius_mm
+    0.01
     """
     if not isinstance(item, dict):
         raise InvalidType(f"{where} = {item!r:.80}: must be an object with time_s, one of diameter_um or radius_mm, "
                           "and an optional id")
+    if text:
+        item = _from_text(where, item)
     time_s = item.get("time_s")
     if time_s is not None:
         time_s = _item_number(where, "time_s", time_s)
