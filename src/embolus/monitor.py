@@ -191,7 +191,6 @@ class Monitor:
         if clock == "wall":
             self._wall0 = time.time() - self.journal.start_epoch_s
             self._mono0 = time.monotonic()
-        self._wall_last = 0.0
         self._accept = threading.Lock()  # one submit at a time: checks, journal, then the members see it
         self._cond = threading.Condition()
         self._n = len(self._times)  # detections the members may see
@@ -228,9 +227,7 @@ class Monitor:
         """
         if self.clock == "data":
             return self._data_clock
-        now = max(self._wall0 + (time.monotonic() - self._mono0), 0.0)
-        self._wall_last = max(self._wall_last, now)
-        return self._wall_last
+        return max(self._wall0 + (time.monotonic() - self._mono0), 0.0)  # never back: the monotonic clock
 
     def set_clock(self, time_s) -> None:
         """Move the data clock to ``time_s`` (s); the move is journaled.
