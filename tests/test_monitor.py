@@ -11,8 +11,10 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from embolus import Scenario
+from embolus import EnsembleResult, Scenario, open_result
 from embolus.ensemble import run_ensemble
 from embolus.inputs import load_emboli
 from embolus.journal import Journal
@@ -68,6 +70,8 @@ def test_shuffled_detections_give_the_ensemble_of_them_bit_for_bit(tmp_path):
     assert f["forecast"]["mean"] == ref["mean_blocked_fraction"].values[i:].tolist()
     assert f["blocked_fraction"]["mean"] == ref["mean_blocked_fraction"].values[i]
     assert f["forecast"]["hi"] == ref["blocked_fraction_p97_5"].values[i:].tolist()
+    assert f["forecast"]["lo"] == ref["blocked_fraction_p2_5"].values[i:].tolist()
+    assert f["forecast"]["time_s"] == ref["time"].values[i:].tolist()
     for j, key in enumerate(f["over_threshold"]):
         assert f["over_threshold"][key]["mean"] == float(np.mean(ref["over_threshold"].values[:, j]))
     assert f["clear_time_s"]["mean"] == float(np.nanmean(ref["t_clear_s"].values))
@@ -101,6 +105,10 @@ def test_the_forecast_grows_member_by_member_and_only_the_clock_moves_it_on(tmp_
         assert full["members_done"] == MIN_MEMBERS + 4
         m.set_clock(full["now_s"] + 60.0)
         later = m.forecast()
+        saved = m.ensemble().to_netcdf(tmp_path / "forecast.nc")
+    again = open_result(saved)
+    assert isinstance(again, EnsembleResult) and again.members == MIN_MEMBERS + 4
+    assert again.dataset.attrs["source"] == "embolus monitor" and again.dataset.attrs["emboli"] == 40
     assert later["now_s"] == full["now_s"] + 60.0
     assert len(full["forecast"]["mean"]) > 100
     assert later["forecast"]["mean"] == full["forecast"]["mean"][60:]
@@ -355,6 +363,98 @@ def test_a_hand_edited_journal_is_held_to_what_the_monitor_accepts(tmp_path):
         m.submit(example(2))
     text = path.read_text().replace('"radius_mm": ', '"radius_mm": -', 1)
     path.write_text(text)
-    with pytest.raises(InvalidValue, match=r"detection 1.radius_mm = -0.\d+: must not be below 0"):
+    with pytest.raises(InvalidValue, match=r"line 2: detection.radius_mm = -0.\d+: must not be below 0"):
         Journal.open(path, SMALL, members=1, clock="data")
     assert path.read_text() == text
+
+
+def test_before_a_restarted_monitor_has_its_forecast_it_says_nothing_is_known(tmp_path, monkeypatch):
+    import threading
+
+    from embolus import monitor
+
+    path = tmp_path / "j.jsonl"
+    with Monitor(SMALL, journal=path, members=2, seed=1, clock="data") as m:
+        m.submit(example(20))
+        done = m.wait_forecast(timeout_s=300)
+    go = threading.Event()
+    forecast = monitor._Member.forecast
+    monkeypatch.setattr(monitor._Member, "forecast", lambda self, scenario: go.wait(60) and forecast(self, scenario))
+    with Monitor(SMALL, journal=path, members=2, clock="data") as again:
+        f = again.forecast()  # the members are replaying the journal
+        assert (f["accepted"], f["emboli"], f["members_done"]) == (20, 0, 0)
+        assert f["blocked_fraction"] == {"mean": None, "lo": None, "hi": None} and f["forecast"]["mean"] == []
+        go.set()
+        assert again.wait_forecast(timeout_s=300) == done
+
+
+@settings(max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(late=st.floats(0.0, 200.0), every=st.floats(1.0, 90.0), batch=st.integers(1, 7), seed=st.integers(0, 2**16),
+       clock_moves=st.booleans())
+def test_any_lateness_snapshot_interval_and_batching_give_the_ensemble(tmp_path_factory, late, every, batch, seed,
+                                                                       clock_moves):
+    folder = tmp_path_factory.mktemp("any")
+    items = shuffled_within(example(40), late / 2, seed)  # each at most late / 2 behind the latest before it
+    rigid = Scenario(levels=7, deformable=False, thresholds=(1.0, 5.0))  # held emboli: the flow state matters
+    with Monitor(rigid, journal=folder / "j.jsonl", members=2, seed=seed, clock="data", max_late_s=late,
+                 snapshot_every_s=every, workers=2) as m:
+        latest = 0.0
+        for i in range(0, len(items), batch):
+            m.submit(items[i:i + batch])
+            latest = max([latest] + [d["time_s"] for d in items[i:i + batch]])
+            if clock_moves:  # the clock a little ahead of the detections, still within max_late_s
+                m.set_clock(max(latest + late / 2, m.now_s()))
+            m.wait_forecast(members_done=1, timeout_s=300)  # the members run ahead between batches
+        m.wait_forecast(timeout_s=300)
+        assert_same_ensemble(m.ensemble().dataset, reference(m, folder, rigid))
+
+
+JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+                    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3),
+                    max_leaves=8)
+FIELDS = st.dictionaries(st.sampled_from(["time_s", "diameter_um", "radius_mm", "id", "other"]),
+                         JSON | st.floats(-1e7, 1e7) | st.text(alphabet="ab1._:-/ ", max_size=70), max_size=5)
+
+
+@pytest.fixture(scope="module")
+def hostile(tmp_path_factory):
+    with Monitor(SMALL, journal=tmp_path_factory.mktemp("hostile") / "j.jsonl", members=1, seed=1, clock="data",
+                 max_late_s=86_400) as m:
+        yield m
+
+
+@settings(max_examples=150)
+@given(request=JSON | FIELDS | st.lists(FIELDS, max_size=4))
+def test_any_request_is_taken_whole_or_refused_in_one_line(hostile, request):
+    before = len(hostile.detections())
+    try:
+        ack = hostile.submit(request)
+    except (InvalidValue, InvalidType) as exc:
+        assert "\n" not in str(exc) and len(str(exc)) < 300
+        assert len(hostile.detections()) == before
+    else:
+        assert len(hostile.detections()) == before + ack["accepted"] == ack["emboli"]
+
+
+def test_rows_of_a_followed_csv_go_through_the_same_checks(tmp_path):
+    import csv
+
+    from embolus.inputs import check_detection
+
+    path = tmp_path / "live.csv"
+    path.write_text("time_s,diameter_um,id\n12.5, 40,a\n13,,b\n14,abc,c\n,30,\n")
+    rows = list(csv.DictReader(path.open()))
+    assert check_detection("line 2", rows[0], text=True) == check_detection("x", {"time_s": 12.5, "diameter_um": 40, "id": "a"})
+    with pytest.raises(InvalidValue, match="line 3.diameter_um or radius_mm: missing: give one of them"):
+        check_detection("line 3", rows[1], text=True)
+    with pytest.raises(InvalidValue, match="line 4.diameter_um = 'abc': is not a number"):
+        check_detection("line 4", rows[2], text=True)
+    last = check_detection("line 5", rows[3], text=True)
+    assert last.time_s is None and last.id is None and last.radius_mm == 30 * 0.5e-3
+    t, r = load_emboli(str(write_rows(tmp_path / "file.csv", rows[:1])))
+    assert (t[0], r[0]) == (12.5, check_detection("line 2", rows[0], text=True).radius_mm)
+
+
+def write_rows(path, rows):
+    path.write_text("time_s,diameter_um\n" + "".join(f"{r['time_s']},{r['diameter_um']}\n" for r in rows))
+    return path
