@@ -35,6 +35,7 @@ __all__ = ["CLOCKS", "Journal"]
 
 TITLE = "embolus journal"
 FORMAT = 1
+#: the monitor's clocks: ``"wall"`` (real time since the journal was made) and ``"data"`` (moved by the detections)
 CLOCKS = ("wall", "data")
 
 
@@ -80,6 +81,27 @@ def _check_values(where: str, records) -> None:
 class Journal:
     """An open journal (use :meth:`open`): its header, its records and :meth:`append`.
 
+    Parameters
+    ----------
+    path : pathlib.Path
+        The journal file, open and locked.
+    header : dict
+        Its first line: the scenario, the seed, the members, the clock (and, under the wall
+        clock, ``start_epoch_s``).
+    records : list of dict
+        The records read from it: detections (``time_s`` in s, ``radius_mm`` in mm, ``id``) and
+        clock moves (``clock_s``, s).
+    fh : file
+        The file, open for appending.
+    recovered : str or None
+        The message when a last line cut short by a crash was removed; else None.
+
+    Raises
+    ------
+    InvalidValue
+        From :meth:`open`: a journal that cannot be made or read, one made with other options,
+        or one locked by another monitor.
+
     Examples
     --------
     >>> import tempfile, os
@@ -105,14 +127,17 @@ class Journal:
 
     @property
     def seed(self) -> int:
+        """The ensemble's seed, as the journal records it."""
         return int(self.header["seed"])
 
     @property
     def members(self) -> int:
+        """The number of members of the monitor that made it."""
         return int(self.header["members"])
 
     @property
     def clock(self) -> str:
+        """The monitor's clock: one of :data:`CLOCKS`."""
         return self.header["clock"]
 
     @property
@@ -281,7 +306,24 @@ class Journal:
 
     def write(self, records: list[dict]) -> int:
         """Append ``records`` as one line, written to the file but not yet on disk: :meth:`sync` the
-        number this returns before acknowledging them. Threads that write at once share one fsync."""
+        number this returns before acknowledging them. Threads that write at once share one fsync.
+
+        Parameters
+        ----------
+        records : list of dict
+            Detections (``time_s``, ``radius_mm``, optional ``id``) or clock moves (``clock_s``).
+
+        Returns
+        -------
+        int
+            The ticket to give :meth:`sync`.
+
+        Raises
+        ------
+        InvalidValue
+            A record that is not one of those (nothing is written), a closed journal, or a file
+            that cannot be written.
+        """
         records = list(records)
         if not all(map(_is_record, records)):
             raise InvalidValue("records: each must be a detection (time_s, radius_mm, optional id) or a clock move (clock_s)")
@@ -303,7 +345,18 @@ class Journal:
             return self._written
 
     def sync(self, ticket: int) -> None:
-        """Return once the line ``ticket`` of :meth:`write` (and every one before it) is on disk."""
+        """Return once the line ``ticket`` of :meth:`write` (and every one before it) is on disk.
+
+        Parameters
+        ----------
+        ticket : int
+            What :meth:`write` returned.
+
+        Raises
+        ------
+        InvalidValue
+            When the file cannot be written to disk (nothing of it was acknowledged).
+        """
         with self._sync_lock:
             if self._synced >= ticket:
                 return

@@ -217,6 +217,11 @@ class Monitor:
     def now_s(self) -> float:
         """The monitor's clock, s: wall time since the journal was made, or the data clock.
 
+        Returns
+        -------
+        float
+            The clock, s.
+
         Examples
         --------
         >>> import tempfile, os
@@ -396,7 +401,13 @@ class Monitor:
                 raise type(exc)(f"emboli: {exc}") from None
 
     def detections(self) -> list[dict]:
-        """Every accepted detection (``time_s``, ``radius_mm``, ``id``...), in the order accepted."""
+        """Every accepted detection (``time_s``, ``radius_mm``, ``id``...), in the order accepted.
+
+        Returns
+        -------
+        list of dict
+            The journal's detections: ``time_s`` in s, ``radius_mm`` in mm.
+        """
         return self.journal.detections()
 
     # the members
@@ -559,6 +570,11 @@ class Monitor:
 
         Once every member is done it equals ``run_ensemble`` of the journal's detections
         (:meth:`Journal.write_emboli <embolus.journal.Journal.write_emboli>`), member by member.
+
+        Returns
+        -------
+        EnsembleResult or None
+            Its dataset's attributes name the journal and the detections it covers.
         """
         self._raise_failure()
         g, records = self._served_records()
@@ -655,6 +671,8 @@ class Monitor:
         ------
         TimeoutError
             No such forecast within ``timeout_s``.
+        RuntimeError
+            The monitor was closed while waiting.
         """
         want = self.members if members_done is None else min(check_range("members_done", members_done, "members"), self.members)
         deadline = None if timeout_s is None else time.monotonic() + check_real("timeout_s", timeout_s, 0.0)
