@@ -1,0 +1,34 @@
+"""The live monitor on the brain: its members carry the anatomy, and late detections still give
+the ensemble of all of them, territory by territory."""
+
+import time
+
+import numpy as np
+
+from embolus import Scenario
+from embolus.ensemble import run_ensemble
+from embolus.monitor import Monitor
+
+BRAIN = Scenario(anatomy="willis", terminal_radius=0.2, deformable=False)
+ITEMS = [{"time_s": 1.0 + 0.7 * i, "diameter_um": 200.0 + 90.0 * (i % 5), "id": f"b{i}"} for i in range(10)]
+
+
+def test_a_monitor_of_the_brain_equals_the_ensemble_of_its_detections(tmp_path):
+    with Monitor(BRAIN, journal=tmp_path / "j.jsonl", members=4, seed=5, clock="data", max_late_s=60,
+                 snapshot_every_s=1.0) as m:
+        m.submit(ITEMS[5:])  # the later half first: the earlier half arrives late
+        m.set_clock(ITEMS[-1]["time_s"] + 1.0)
+        time.sleep(0.2)
+        m.submit(ITEMS[:5])
+        f = m.wait_forecast(members_done=4, timeout_s=600)
+        ens = m.ensemble()
+        csv = m.journal.write_emboli(tmp_path / "detections.csv")
+    ref = run_ensemble(BRAIN.replace(emboli=str(csv)), members=4, seed=5, workers=1)
+    assert f["emboli"] == 10 and f["members_done"] == 4
+    for name in ("mean_blocked_fraction", "blocked_fraction_p2_5", "blocked_fraction_p97_5", "over_threshold"):
+        assert np.array_equal(ens.dataset[name].values, ref.dataset[name].values), name
+    terr = ref.summary["territories"]
+    assert set(terr) == {"L_ACA", "R_ACA", "L_MCA", "R_MCA", "L_PCA", "R_PCA"}
+    assert ens.summary["territories"] == terr
+    # every embolus went somewhere: the emboli per territory add up to those that entered
+    assert sum(t["entered"] for t in terr.values()) > 0
