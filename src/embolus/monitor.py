@@ -50,6 +50,8 @@ MIN_MEMBERS = 10
 MAX_ITEMS = 100_000
 #: under the wall clock, how far (s) ahead of the clock a detection may be timed (the clocks of two machines differ)
 EARLY_S = 60.0
+#: detections without a time are checked, before they are stamped, as if stamped this much (s) after the call
+STAMP_MARGIN_S = 1.0
 #: how often (s) idle workers bring the members up to the clock
 TICK_S = 1.0
 #: while members finish, the forecast's band is made again at most this often (s)
@@ -189,13 +191,13 @@ class Monitor:
         if clock == "wall":
             self._wall0 = time.time() - self.journal.start_epoch_s
             self._mono0 = time.monotonic()
-        self._wall_last = 0.0
         self._accept = threading.Lock()  # one submit at a time: checks, journal, then the members see it
         self._cond = threading.Condition()
         self._n = len(self._times)  # detections the members may see
         self._arrays = (np.array(self._times), np.array(self._radii))
         self._version = 0  # anything the workers may act on
         self._changes = 0  # anything a reader of the forecast may want to see (wait_change)
+        self._inflight = 0  # calls of submit under way
         self._members = [None] * members
         self._base = self._probe.snapshot()  # a run at its start: every member's snapshots are kept against it
         self._busy: set[int] = set()
@@ -225,9 +227,7 @@ class Monitor:
         """
         if self.clock == "data":
             return self._data_clock
-        now = max(self._wall0 + (time.monotonic() - self._mono0), 0.0)
-        self._wall_last = max(self._wall_last, now)
-        return self._wall_last
+        return max(self._wall0 + (time.monotonic() - self._mono0), 0.0)  # never back: the monotonic clock
 
     def set_clock(self, time_s) -> None:
         """Move the data clock to ``time_s`` (s); the move is journaled.
@@ -326,6 +326,20 @@ class Monitor:
             raise InvalidValue(f"emboli: {len(items)} detections in one call; at most {MAX_ITEMS} are taken at once")
         checked = [check_detection(f"emboli[{i}]", item) for i, item in enumerate(items)]
         self._raise_failure()
+        with self._cond:
+            self._inflight += 1  # the members wait: taking detections comes first
+        try:
+            return self._take(checked)
+        finally:
+            with self._cond:
+                self._inflight -= 1
+                if not self._inflight:
+                    self._version += 1
+                    self._cond.notify_all()
+
+    def _take(self, checked: list) -> dict:
+        stamp_bound = self.now_s() + STAMP_MARGIN_S  # the latest time a detection without one may get, most likely
+        self._check_runs(checked, stamp_bound)  # outside the lock: it asks the system for its free memory
         with self._accept:
             now = self.now_s()
             ids = {}  # this call's new ids
@@ -355,11 +369,8 @@ class Monitor:
                 if d.time_s is None:
                     record["stamped"] = True
                 new.append(record)
-            if new:
-                try:
-                    self._probe.check_emboli([r["time_s"] for r in new], [r["radius_mm"] for r in new], known=len(self._times))
-                except (InvalidValue, InvalidType) as exc:
-                    raise type(exc)(f"emboli: {exc}") from None
+            if now > stamp_bound and any(d.time_s is None for d in checked):  # a long wait for the lock: again
+                self._check_runs(checked, now)
             ticket = self.journal.write(new)  # a repeat waits for its first to be on disk, too
             for r in new:
                 self._accept_record(r)
@@ -374,6 +385,15 @@ class Monitor:
                 self._changes += 1
                 self._cond.notify_all()
         return {"accepted": len(new), "duplicates": duplicates, "emboli": total}
+
+    def _check_runs(self, checked: list, stamp_s: float) -> None:
+        """Refuse detections a run could not take (too many steps, too much memory), as a run would."""
+        if checked:
+            try:
+                self._probe.check_emboli([stamp_s if d.time_s is None else d.time_s for d in checked],
+                                         [d.radius_mm for d in checked], known=len(self._times))
+            except (InvalidValue, InvalidType) as exc:
+                raise type(exc)(f"emboli: {exc}") from None
 
     def detections(self) -> list[dict]:
         """Every accepted detection (``time_s``, ``radius_mm``, ``id``...), in the order accepted."""
@@ -435,6 +455,8 @@ class Monitor:
                 n, arrays = self._n, self._arrays
             waiting = min(self._times[n:], default=math.inf)  # accepted, not yet on disk
         with self._cond:
+            if self._inflight:
+                return None
             self._start_generation(n)
             g = self._gen
             recs = self._recs[g]
@@ -503,11 +525,12 @@ class Monitor:
                 self._cond.notify_all()
 
     # the forecast
-    def _served_records(self):
+    def _served_records(self) -> tuple[int | None, list]:
+        """(the detections the served forecast covers: None before it is made, its members' records)."""
         with self._cond:
             g = self._served
-            if g is None or g == 0:
-                return 0, []
+            if not g:
+                return g, []
             recs = self._recs[g]
             return g, [recs[k] for k in sorted(recs)]
 
@@ -542,7 +565,8 @@ class Monitor:
         if not records:
             return None
         ds = add_band(records_to_dataset(records, self.scenario))
-        ds.attrs = study_attrs("monitor", self.scenario, self.seed, self.members, emboli=g, members_done=len(records))
+        ds.attrs = study_attrs("ensemble", self.scenario, self.seed, self.members, source="embolus monitor",
+                               journal=str(self.journal.path), emboli=g, members_done=len(records))
         return EnsembleResult(ds, self.scenario)
 
     def forecast(self, *, max_points: int | None = None) -> dict:
@@ -581,17 +605,21 @@ class Monitor:
             max_points = check_range("max_points", max_points, "axis_points")
         self._raise_failure()
         now = self.now_s()
-        g, records = self._served_records()
+        served, records = self._served_records()
+        g = served or 0
         dt = self.scenario.dt
         i = max(int(steps_at_or_after(np.array([now]), dt)[0]) - 1, 0)  # the last step before now
         out = {"now_s": now, "emboli": g, "accepted": len(self._times), "members": self.members,
-               "members_done": len(records) if records else (self.members if g == 0 else 0), "seed": self.seed,
+               "members_done": len(records) if records else (self.members if served == 0 else 0), "seed": self.seed,
                "version": __version__, "clock": self.clock, "max_late_s": self.max_late_s}
         thresholds = [f"{t * 60:g}" for t in self.scenario.thresholds]
-        if not records:
-            zero = {"mean": 0.0, "lo": 0.0, "hi": 0.0}
-            out.update(blocked_fraction=zero, forecast={"time_s": [i * dt], "mean": [0.0], "lo": [0.0], "hi": [0.0]},
-                       over_threshold={t: dict(zero) for t in thresholds},
+        if not records:  # no detection yet: nothing blocked; or none of the forecast made yet (a restart): not known
+            v = 0.0 if served == 0 else None
+            known = {"mean": v, "lo": v, "hi": v}
+            out.update(blocked_fraction=known,
+                       forecast={"time_s": [i * dt], "mean": [v], "lo": [v], "hi": [v]} if served == 0 else
+                       {"time_s": [], "mean": [], "lo": [], "hi": []},
+                       over_threshold={t: dict(known) for t in thresholds},
                        clear_time_s={"mean": None, "lo": None, "hi": None})
             return out
         done, band = self._curves(g, records, latest)
