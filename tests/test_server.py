@@ -411,7 +411,14 @@ def test_replay_gives_every_detection_on_time_and_resumes_without_counting_twice
 
 # --- the command -------------------------------------------------------------------------------------
 
-SMALL = ["--levels", "6", "--members", "2", "--seed", "4", "--quiet"]
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# a free port rather than the default 8050, which another program on the machine may hold
+SMALL = ["--levels", "6", "--members", "2", "--seed", "4", "--quiet", "--port", str(free_port())]
 
 
 @pytest.mark.parametrize("extra, words", [
@@ -539,7 +546,7 @@ def test_a_followed_file_gives_the_monitor_what_the_same_emboli_file_gives_a_run
                 fh.write("".join(lines[start:start + 97])[-3:])
                 fh.flush()
             wait_for(lambda: len(m.detections()) == len(lines) - 2, timeout=30)
-        times, radii = m.journal.emboli()
+        times, radii = load_emboli(str(m.journal.write_emboli(tmp_path / "journal.csv")))
     want_t, want_r = load_emboli(source)
     assert np.array_equal(times, want_t) and np.array_equal(radii, want_r)
 
