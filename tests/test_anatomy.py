@@ -407,6 +407,7 @@ def test_run_plots_and_vtk_of_a_brain(tmp_path, capsys):
     (["--anatomy", "willis", "--tree", "x.csv"], "--anatomy and --tree"),
     (["--anatomy", "willis", "--terminal-radius", "-1"], "terminal_radius = -1"),
     (["--anatomy", "willis", "--terminal-radius", "abc"], "--terminal-radius = 'abc'"),
+    (["--anatomy", "willis", "--terminal-radius", "10"], "terminal_radius = 10: must be below the radius of"),  # um for mm
     (["--inlet", "L_M1"], "inlet = 'L_M1': only used with an anatomy"),
     (["--anatomy", "willis", "--angles", "embedded"], "angles = 'embedded'"),
 ])

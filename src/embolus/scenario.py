@@ -347,6 +347,12 @@ class Scenario:
         net = network.load(self.anatomy, self.variant)
         if self.terminal_radius is not None:
             set_(self, "terminal_radius", check_range("terminal_radius", self.terminal_radius))
+            grown = [t for t in net.territories if t.kind == "asymmetric" or t.kind == "symmetric" and t.levels is None]
+            ter = min(grown, key=lambda t: net.radius_mm[t.vessel], default=None)
+            if ter is not None and not self.terminal_radius < net.radius_mm[ter.vessel]:  # else a tree of its root alone
+                raise InvalidValue(f"terminal_radius = {self.terminal_radius:g}: must be below the radius of every grown "
+                                   f"territory's outlet vessel, mm; {net.vessel_ids[ter.vessel]} (territory {ter.name}) "
+                                   f"has {net.radius_mm[ter.vessel]:g} mm (the paper's end arterioles are 0.00984 mm)")
         inlet = "aorta" if self.inlet is None else self.inlet
         if not isinstance(inlet, str):
             raise InvalidType(f"inlet = {inlet!r}: must be 'aorta' or the id of a vessel")
