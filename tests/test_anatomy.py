@@ -523,3 +523,14 @@ def test_a_territory_no_inlet_reaches_and_a_huge_network_are_refused(tmp_path):
                         for i in range(network.MAX_VESSELS)]
     with pytest.raises(InvalidValue, match="at most 2000"):
         network.load(write_net(tmp_path, data, "big.json"))
+
+
+def test_plot_titles_name_the_anatomy_its_variant_and_inlet():
+    from embolus import plots
+
+    sc = embolus.Scenario(anatomy="willis", variant="no-acoa", inlet="L_M1", terminal_radius=SMALL, n_emboli=5)
+    title = plots.run_timeseries(embolus.simulate(sc, seed=1)).axes[0].get_title(loc="left")
+    assert "willis/no-acoa, emboli at L_M1" in title
+    own = embolus.Scenario(anatomy="examples/network.json", terminal_radius=SMALL)
+    assert plots.scenario_title(own).startswith("network.json, $A_g$ = 1")
+    assert plots.scenario_title(embolus.Scenario(tree="examples/tree.csv")).startswith("tree tree.csv, ")

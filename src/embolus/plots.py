@@ -121,8 +121,8 @@ def minutes_text(seconds: float) -> str:
 
 
 def scenario_title(scenario, swept=()) -> str:
-    """The scenario in a few words, for a title: buoyancy, pressure, kind, emboli, and whatever differs from the
-    paper's gas, dissolution, angles and sizes; ``swept`` names parameters that vary across the plot (left out)."""
+    """The scenario in a few words, for a title: the anatomy or tree file, buoyancy, pressure, kind, emboli, and
+    whatever differs from the paper's gas, dissolution, angles and sizes; ``swept`` names parameters that vary across the plot (left out)."""
     if scenario.emboli is not None:
         emboli = f"emboli from {os.path.basename(scenario.emboli)}"
     else:
@@ -135,6 +135,14 @@ def scenario_title(scenario, swept=()) -> str:
         parts.append("deformed dissolution")
     if scenario.r_cap is not None:
         parts.append(f"r <= {scenario.r_cap:g} mm")
+    if scenario.anatomy is not None:
+        from .network import BUILTIN
+
+        where = f"{scenario.anatomy}/{scenario.variant or 'complete'}" if scenario.anatomy in BUILTIN \
+            else os.path.basename(scenario.anatomy)
+        parts.insert(0, where + ("" if scenario.inlet in (None, "aorta") else f", emboli at {scenario.inlet}"))
+    elif scenario.tree is not None:
+        parts.insert(0, f"tree {os.path.basename(scenario.tree)}")
     return textwrap.fill(", ".join(p for p in parts if p), 80)
 
 
