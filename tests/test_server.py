@@ -520,6 +520,15 @@ def test_the_help_loads_no_web_server():
     assert out.strip() == "[]"
 
 
+def test_the_help_says_the_monitors_workers_are_threads(capsys):
+    from embolus.cli import build_parser
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["monitor", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--workers N threads that run the members" in text and "processes" not in text  # Monitor runs threads
+
+
 def test_a_followed_file_gives_the_monitor_what_the_same_emboli_file_gives_a_run(tmp_path):
     import numpy as np
 

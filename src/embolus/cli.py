@@ -353,7 +353,8 @@ def add_monitor_command(sub) -> None:
                    help="where every accepted detection is kept; the same command resumes from it after a stop or crash")
     g.add_argument("--members", type=number(int, "--members"), metavar="N", help=f"simulations behind the forecast (default {DEFAULT_MEMBERS})")
     g.add_argument("--seed", type=number(int, "--seed"), metavar="N", help="random seed (default: the journal's, or fresh and printed)")
-    g.add_argument("--workers", type=number(int, "--workers"), metavar="N", help="worker processes (default: all cores)")
+    g.add_argument("--workers", type=number(int, "--workers"), metavar="N",
+                   help="threads that run the members, in this process (default: all cores)")
     g.add_argument("--clock", choices=("wall", "data"), help="wall: real time from the start (default); data: moved by the detections "
                                                              "and POST /api/clock (replays, tests)")
     g.add_argument("--max-late", type=number(float, "--max-late"), metavar="S",
