@@ -144,3 +144,17 @@ def test_scenario_table_has_every_field():
     assert [r[0] for r in rows] == [f"``{f.name}``" for f in dataclasses.fields(embolus.Scenario)]
     pressure = next(r for r in rows if r[0] == "``pressure``")
     assert pressure[2:5] == ("``100.0``", "mmHg", "-1000 to 1000")
+
+
+def test_every_page_is_in_a_toctree_and_every_command_in_the_cli_reference():
+    from embolus.cli import build_parser
+
+    index = (ROOT / "docs" / "index.md").read_text()
+    listed = {line.strip() for block in re.findall(r"```\{toctree\}(.*?)```", index, re.S) for line in block.splitlines()
+              if line.strip() and not line.strip().startswith(":")}
+    pages = {p.stem for p in (ROOT / "docs").glob("*.md")} - {"index"}
+    assert pages <= listed, pages - listed  # else the site build warns, and -W fails it
+    parser = build_parser()
+    commands = next(a for a in parser._actions if a.dest == "command").choices
+    cli = (ROOT / "docs" / "cli.md").read_text()
+    assert {c for c in commands if f"## embolus {c}\n" not in cli} == set()

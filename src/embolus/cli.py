@@ -313,7 +313,7 @@ def build_parser() -> Parser:
     add_output_options(sa, "FILE.nc")
     sa.set_defaults(handler=cmd_sensitivity)
 
-    fig = sub.add_parser("figure", help="reproduce one of the paper's figures 3 to 7",
+    fig = sub.add_parser("figure", help="reproduce one of the paper's figures 3 to 7, or figure 8 (the brain)",
                          description="Reproduce figure N of the paper: PNG, PDF and the plotted data as NetCDF.")
     fig.add_argument("number", type=number(int, "figure"), metavar="N", help="3, 4, 5, 6, 7 or 8 (the brain, docs/anatomy.md)")
     fig.add_argument("--out", required=True, metavar="DIR", help="folder for the figure and its data")
