@@ -381,6 +381,12 @@ def test_figure_8_draws_the_variants_the_lodge_and_the_measured_case(tmp_path, m
         m = ds["measured_mean"]
         assert float(m.sel(territory="L_MCA").sum()) > 0 and float(m.drop_sel(territory="L_MCA").sum()) == 0.0
     assert main(["plot", str(tmp_path / "figure8.nc"), "--out", str(tmp_path / "again.png")]) == 0
+    from embolus import plots
+
+    from .test_figures import _check_layout
+
+    with xr.open_dataset(tmp_path / "figure8.nc") as ds:
+        _check_layout(plots.figure_from_data(ds))  # titles inside, no legend over a panel's data
 
 
 def test_run_plots_and_vtk_of_a_brain(tmp_path, capsys):

@@ -175,6 +175,12 @@ def legend_outside(ax, handles=None, labels=None):
     return ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, frameon=False)
 
 
+def legend_below(ax, ncol: int = 3):
+    """The legend under the axes, below its tick labels and axis label, off the data."""
+    return ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=ncol, borderaxespad=0.0, frameon=False,
+                     fontsize="small")
+
+
 def timeseries_panel(ax, curves: list[dict], *, title: str | None = None, legend: bool = True) -> None:
     """Percentage of end arterioles with no flow against time (min), one mean curve with its band per entry.
 
@@ -607,7 +613,7 @@ def brain_figure(ds):
     ax.set_xlabel("time (min)")
     ax.set_ylabel("flow (mL/s; + from 'from' to 'to')")
     ax.set_title(f"(b) a {float(ds.attrs['big_bubble_mm']):g} mm rigid bubble lodges in L_M1 at 0.5 min", loc="left")
-    ax.legend(fontsize="x-small")
+    legend_below(ax)
     ax = fig.add_subplot(grid[1, 1])
     th = ds["threshold"].values
     for j, s in enumerate(th):
@@ -616,7 +622,7 @@ def brain_figure(ds):
     ax.set_xticks(x, names)
     ax.set_ylabel("tissue without flow (mL)")
     ax.set_title(f"(c) the example measured emboli entering at L_M1: {members} runs", loc="left")
-    ax.legend(fontsize="x-small")
+    legend_below(ax)
     _label(fig, f"embolus figure 8, seed {ds.attrs['seed']}{', quick' if str(ds.attrs.get('quick')) == '1' else ''}")
     return fig
 
