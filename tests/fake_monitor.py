@@ -3,12 +3,14 @@ it keeps what it is given, refuses what it is told to, and counts calls."""
 
 import threading
 
+from embolus import Scenario
 from embolus.validation import InvalidType, InvalidValue
 
 
 class FakeMonitor:
-    def __init__(self, clock="data"):
+    def __init__(self, clock="data", scenario=None):
         self.clock = clock
+        self.scenario = Scenario(levels=6) if scenario is None else scenario
         self.items = []
         self.ids = set()
         self.calls = 0

@@ -396,6 +396,29 @@ def test_follow_names_a_header_without_sizes(tmp_path):
         assert m.items == [] and "diameter_um or radius_mm" in texts(notes)[-1]
 
 
+def test_an_inlet_column_on_an_anatomy_is_refused_not_lost(tmp_path, capsys):
+    from embolus import Scenario
+    from embolus.cli import main
+
+    brain = Scenario(anatomy="willis", terminal_radius=0.15, inlet="L_M1")
+    path = tmp_path / "doppler.csv"
+    path.write_text("time_s,diameter_um,inlet\n1.0,50,R_M1\n")
+    m, notes = FakeMonitor(scenario=brain), Notices(stream=None)
+    with running(Follower(str(path), m, notes, poll_s=0.02)):
+        wait_for(lambda: any("inlet" in t for t in texts(notes)))
+        assert m.items == [] and "column inlet is not taken" in texts(notes)[-1]
+    journal = tmp_path / "j.jsonl"
+    argv = ["monitor", "--journal", str(journal), "--anatomy", "willis", "--terminal-radius", "0.15", "--inlet", "L_M1",
+            "--replay", str(path), "--port", "1", "--quiet"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "column inlet names 'R_M1'" in err[0] and "inlet = 'L_M1'" in err[0], err
+    assert not journal.exists()
+    # without an anatomy the column is ignored, as --emboli ignores it
+    with running(Follower(str(path), FakeMonitor(scenario=Scenario(levels=6)), notes, poll_s=0.02)) as feed:
+        wait_for(lambda: len(feed.monitor.items) == 1)
+
+
 def test_replay_gives_every_detection_on_time_and_resumes_without_counting_twice():
     path = os.path.join(EXAMPLES, "emboli.csv")
     m, notes = FakeMonitor(), Notices(stream=None)

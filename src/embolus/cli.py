@@ -389,8 +389,7 @@ def check_monitor_options(args) -> str:
 
 def cmd_monitor(args) -> int:
     from .fileio import check_apart
-    from .inputs import check_path, load_emboli
-    from .server import MonitorServer, check_bind, listen
+    from .server import MonitorServer, check_bind, listen, _replay_detections
 
     scenario = scenario_from_args(args)
     clock = check_monitor_options(args)
@@ -400,7 +399,7 @@ def cmd_monitor(args) -> int:
     if args.follow is not None and os.path.isdir(args.follow):
         raise UsageError(f"--follow = {args.follow!r}: is a folder, not a file")
     if args.replay is not None:
-        load_emboli(check_path("--replay", args.replay), "--replay")
+        _replay_detections(args.replay, scenario)
     sock = listen(args.host, args.port)  # a port in use is refused before the journal is touched
     try:
         from .monitor import Monitor

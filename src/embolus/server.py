@@ -249,6 +249,22 @@ def detection_points(records) -> list[list[float]]:
     return sorted(points)
 
 
+def _replay_detections(path: str, scenario) -> list[dict]:
+    """The rows of the emboli file ``path`` as detections (:meth:`Replayer.items`), checked as ``--emboli`` is;
+    InvalidValue for an ``inlet`` column that names another inlet than ``scenario``'s."""
+    from .inputs import load_emboli_inlets
+
+    path = check_path("--replay", path)
+    times, radii = load_emboli(path, "--replay")
+    if scenario.anatomy is not None:  # the monitor puts every detection in at the scenario's one inlet
+        other = sorted(set(load_emboli_inlets(path, "--replay") or ()) - {scenario.inlet})
+        if other:
+            raise InvalidValue(f"--replay = {path!r}: column inlet names {other[0]!r}, but the monitor puts every "
+                               f"detection in at inlet = {scenario.inlet!r} (--inlet); give a file of one inlet and "
+                               "that --inlet, or drop the column")
+    return Replayer.items(times, radii)
+
+
 class _Feed(threading.Thread):
     """A thread that submits detections from a file until :meth:`stop`; never raises."""
 
@@ -343,6 +359,9 @@ class Follower(_Feed):
         sizes = [c for c in self.SIZE if c in header]
         if len(sizes) != 1:
             return f"its header must name one of {' or '.join(self.SIZE)} (it names: {', '.join(header)})"
+        if "inlet" in header and self.monitor.scenario.anatomy is not None:
+            return (f"its column inlet is not taken: the monitor puts every detection in at inlet = "
+                    f"{self.monitor.scenario.inlet!r} (--inlet); drop the column")
         return None
 
     def feed(self):
@@ -456,8 +475,7 @@ class Replayer(_Feed):
 
     def __init__(self, path: str, monitor, notices: Notices, speed: float = 1.0, tick_s: float = 0.5):
         super().__init__(monitor, notices, "replay")
-        times, radii = load_emboli(check_path("--replay", path), "--replay")
-        self.detections = self.items(times, radii)
+        self.detections = _replay_detections(path, monitor.scenario)
         self.name_, self.speed, self.tick_s = os.path.basename(path), float(speed), tick_s
 
     @staticmethod
