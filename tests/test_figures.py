@@ -251,3 +251,10 @@ def test_show_without_a_display_says_so_and_exits_2(tmp_path, capsys, monkeypatc
     assert main(["plot", str(data), "--show"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no display" in err[0]
+
+
+def test_a_sweep_title_leaves_out_the_swept_pressure_and_buoyancy():
+    base = embolus.Scenario(pressure=100.0, buoyancy=1.0)
+    assert "P = 100 mmHg" in plots.scenario_title(base) and "$A_g$ = 1" in plots.scenario_title(base)
+    title = plots.scenario_title(base, swept=["pressure", "buoyancy"])
+    assert "mmHg" not in title and "A_g" not in title and title.startswith("deformable, 1500 emboli")

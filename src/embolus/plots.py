@@ -127,8 +127,10 @@ def scenario_title(scenario, swept=()) -> str:
         emboli = f"emboli from {os.path.basename(scenario.emboli)}"
     else:
         emboli = "" if "n_emboli" in swept else f"{scenario.n_emboli} emboli"
-    parts = [f"$A_g$ = {scenario.buoyancy:g}" + (" (embedded angles)" if scenario.angles == "embedded" else ""),
-             describe_pressure(scenario, short=True), "deformable" if scenario.deformable else "rigid", emboli]
+    buoyancy = "" if "buoyancy" in swept else f"$A_g$ = {scenario.buoyancy:g}"
+    parts = [(buoyancy + (" (embedded angles)" if scenario.angles == "embedded" else "")).strip(),
+             "" if "pressure" in swept else describe_pressure(scenario, short=True),
+             "deformable" if scenario.deformable else "rigid", emboli]
     if scenario.solubility != 1.0 and "solubility" not in swept:
         parts.append(f"solubility x{scenario.solubility:g}")
     if scenario.dissolution == "deformed":
