@@ -300,6 +300,10 @@ def test_an_ensemble_on_the_brain_gives_territory_means_and_standard_errors():
         assert s["territories"][name]["entered"] == pytest.approx(np.mean([r["territories"][name]["entered"] for r in runs]))
     assert s["tissue_ml_over_threshold"]["600"] == pytest.approx(np.mean([r["tissue_ml_over_threshold"]["600"] for r in runs]))
     assert result.dataset.sizes["territory"] == 6
+    units = {n: result.dataset[n].attrs.get("units") for n in ("territory_washout_s", "territory_peak_time_s",
+                                                               "territory_tissue_ml", "tissue_ml_over_threshold")}
+    assert units == {"territory_washout_s": "s", "territory_peak_time_s": "s", "territory_tissue_ml": "mL",
+                     "tissue_ml_over_threshold": "mL"}
 
 
 def _one_bubble(tmp_path, variant, vessel, radius_mm, **kw):

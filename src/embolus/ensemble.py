@@ -58,13 +58,17 @@ def records_to_dataset(records: list[dict], scenario: Scenario) -> xr.Dataset:
 def _annotate(ds: xr.Dataset) -> xr.Dataset:
     units = {"time": "s", "threshold": "s", "peak_time_s": "s", "blocked_fraction_integral_s": "s", "washout_s": "s",
              "t_last_arrival_s": "s", "t_clear_s": "s", "longest_no_flow": "s", "total_no_flow": "s"}
+    units.update({f"territory_{name}": unit for name, unit in units.items()},
+                 territory_tissue_ml="mL", tissue_ml_over_threshold="mL")
     for name, unit in units.items():
         if name in ds.variables:
             ds[name].attrs["units"] = unit
-    if "over_threshold" in ds:
-        ds["over_threshold"].attrs["long_name"] = "share of terminals whose longest no-flow interval reaches the threshold"
-    if "washout_s" in ds:
-        ds["washout_s"].attrs["comment"] = "NaN where censored"
+    for name, whose in (("over_threshold", "terminals"), ("territory_over_threshold", "each territory's terminals")):
+        if name in ds:
+            ds[name].attrs["long_name"] = f"share of {whose} whose longest no-flow interval reaches the threshold"
+    for name in ("washout_s", "territory_washout_s"):
+        if name in ds:
+            ds[name].attrs["comment"] = "NaN where censored"
     return ds
 
 
