@@ -300,6 +300,10 @@ def test_an_ensemble_on_the_brain_gives_territory_means_and_standard_errors():
         assert s["territories"][name]["entered"] == pytest.approx(np.mean([r["territories"][name]["entered"] for r in runs]))
     assert s["tissue_ml_over_threshold"]["600"] == pytest.approx(np.mean([r["tissue_ml_over_threshold"]["600"] for r in runs]))
     assert result.dataset.sizes["territory"] == 6
+    units = {n: result.dataset[n].attrs.get("units") for n in ("territory_washout_s", "territory_peak_time_s",
+                                                               "territory_tissue_ml", "tissue_ml_over_threshold")}
+    assert units == {"territory_washout_s": "s", "territory_peak_time_s": "s", "territory_tissue_ml": "mL",
+                     "tissue_ml_over_threshold": "mL"}
 
 
 def _one_bubble(tmp_path, variant, vessel, radius_mm, **kw):
@@ -381,6 +385,12 @@ def test_figure_8_draws_the_variants_the_lodge_and_the_measured_case(tmp_path, m
         m = ds["measured_mean"]
         assert float(m.sel(territory="L_MCA").sum()) > 0 and float(m.drop_sel(territory="L_MCA").sum()) == 0.0
     assert main(["plot", str(tmp_path / "figure8.nc"), "--out", str(tmp_path / "again.png")]) == 0
+    from embolus import plots
+
+    from .test_figures import _check_layout
+
+    with xr.open_dataset(tmp_path / "figure8.nc") as ds:
+        _check_layout(plots.figure_from_data(ds))  # titles inside, no legend over a panel's data
 
 
 def test_run_plots_and_vtk_of_a_brain(tmp_path, capsys):
@@ -407,6 +417,7 @@ def test_run_plots_and_vtk_of_a_brain(tmp_path, capsys):
     (["--anatomy", "willis", "--tree", "x.csv"], "--anatomy and --tree"),
     (["--anatomy", "willis", "--terminal-radius", "-1"], "terminal_radius = -1"),
     (["--anatomy", "willis", "--terminal-radius", "abc"], "--terminal-radius = 'abc'"),
+    (["--anatomy", "willis", "--terminal-radius", "10"], "terminal_radius = 10: must be below the radius of"),  # um for mm
     (["--inlet", "L_M1"], "inlet = 'L_M1': only used with an anatomy"),
     (["--anatomy", "willis", "--angles", "embedded"], "angles = 'embedded'"),
 ])
@@ -522,3 +533,14 @@ def test_a_territory_no_inlet_reaches_and_a_huge_network_are_refused(tmp_path):
                         for i in range(network.MAX_VESSELS)]
     with pytest.raises(InvalidValue, match="at most 2000"):
         network.load(write_net(tmp_path, data, "big.json"))
+
+
+def test_plot_titles_name_the_anatomy_its_variant_and_inlet():
+    from embolus import plots
+
+    sc = embolus.Scenario(anatomy="willis", variant="no-acoa", inlet="L_M1", terminal_radius=SMALL, n_emboli=5)
+    title = plots.run_timeseries(embolus.simulate(sc, seed=1)).axes[0].get_title(loc="left")
+    assert "willis/no-acoa, emboli at L_M1" in title
+    own = embolus.Scenario(anatomy="examples/network.json", terminal_radius=SMALL)
+    assert plots.scenario_title(own).startswith("network.json, $A_g$ = 1")
+    assert plots.scenario_title(embolus.Scenario(tree="examples/tree.csv")).startswith("tree tree.csv, ")

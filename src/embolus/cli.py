@@ -313,7 +313,7 @@ def build_parser() -> Parser:
     add_output_options(sa, "FILE.nc")
     sa.set_defaults(handler=cmd_sensitivity)
 
-    fig = sub.add_parser("figure", help="reproduce one of the paper's figures 3 to 7",
+    fig = sub.add_parser("figure", help="reproduce one of the paper's figures 3 to 7, or figure 8 (the brain)",
                          description="Reproduce figure N of the paper: PNG, PDF and the plotted data as NetCDF.")
     fig.add_argument("number", type=number(int, "figure"), metavar="N", help="3, 4, 5, 6, 7 or 8 (the brain, docs/anatomy.md)")
     fig.add_argument("--out", required=True, metavar="DIR", help="folder for the figure and its data")
@@ -353,7 +353,8 @@ def add_monitor_command(sub) -> None:
                    help="where every accepted detection is kept; the same command resumes from it after a stop or crash")
     g.add_argument("--members", type=number(int, "--members"), metavar="N", help=f"simulations behind the forecast (default {DEFAULT_MEMBERS})")
     g.add_argument("--seed", type=number(int, "--seed"), metavar="N", help="random seed (default: the journal's, or fresh and printed)")
-    g.add_argument("--workers", type=number(int, "--workers"), metavar="N", help="worker processes (default: all cores)")
+    g.add_argument("--workers", type=number(int, "--workers"), metavar="N",
+                   help="threads that run the members, in this process (default: all cores)")
     g.add_argument("--clock", choices=("wall", "data"), help="wall: real time from the start (default); data: moved by the detections "
                                                              "and POST /api/clock (replays, tests)")
     g.add_argument("--max-late", type=number(float, "--max-late"), metavar="S",
@@ -388,8 +389,7 @@ def check_monitor_options(args) -> str:
 
 def cmd_monitor(args) -> int:
     from .fileio import check_apart
-    from .inputs import check_path, load_emboli
-    from .server import MonitorServer, check_bind, listen
+    from .server import MonitorServer, check_bind, listen, _replay_detections
 
     scenario = scenario_from_args(args)
     clock = check_monitor_options(args)
@@ -399,7 +399,7 @@ def cmd_monitor(args) -> int:
     if args.follow is not None and os.path.isdir(args.follow):
         raise UsageError(f"--follow = {args.follow!r}: is a folder, not a file")
     if args.replay is not None:
-        load_emboli(check_path("--replay", args.replay), "--replay")
+        _replay_detections(args.replay, scenario)
     sock = listen(args.host, args.port)  # a port in use is refused before the journal is touched
     try:
         from .monitor import Monitor

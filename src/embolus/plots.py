@@ -121,20 +121,30 @@ def minutes_text(seconds: float) -> str:
 
 
 def scenario_title(scenario, swept=()) -> str:
-    """The scenario in a few words, for a title: buoyancy, pressure, kind, emboli, and whatever differs from the
-    paper's gas, dissolution, angles and sizes; ``swept`` names parameters that vary across the plot (left out)."""
+    """The scenario in a few words, for a title: the anatomy or tree file, buoyancy, pressure, kind, emboli, and
+    whatever differs from the paper's gas, dissolution, angles and sizes; ``swept`` names parameters that vary across the plot (left out)."""
     if scenario.emboli is not None:
         emboli = f"emboli from {os.path.basename(scenario.emboli)}"
     else:
         emboli = "" if "n_emboli" in swept else f"{scenario.n_emboli} emboli"
-    parts = [f"$A_g$ = {scenario.buoyancy:g}" + (" (embedded angles)" if scenario.angles == "embedded" else ""),
-             describe_pressure(scenario, short=True), "deformable" if scenario.deformable else "rigid", emboli]
+    buoyancy = "" if "buoyancy" in swept else f"$A_g$ = {scenario.buoyancy:g}"
+    parts = [(buoyancy + (" (embedded angles)" if scenario.angles == "embedded" else "")).strip(),
+             "" if "pressure" in swept else describe_pressure(scenario, short=True),
+             "deformable" if scenario.deformable else "rigid", emboli]
     if scenario.solubility != 1.0 and "solubility" not in swept:
         parts.append(f"solubility x{scenario.solubility:g}")
     if scenario.dissolution == "deformed":
         parts.append("deformed dissolution")
     if scenario.r_cap is not None:
         parts.append(f"r <= {scenario.r_cap:g} mm")
+    if scenario.anatomy is not None:
+        from .network import BUILTIN
+
+        where = f"{scenario.anatomy}/{scenario.variant or 'complete'}" if scenario.anatomy in BUILTIN \
+            else os.path.basename(scenario.anatomy)
+        parts.insert(0, where + ("" if scenario.inlet in (None, "aorta") else f", emboli at {scenario.inlet}"))
+    elif scenario.tree is not None:
+        parts.insert(0, f"tree {os.path.basename(scenario.tree)}")
     return textwrap.fill(", ".join(p for p in parts if p), 80)
 
 
@@ -165,6 +175,12 @@ def legend_outside(ax, handles=None, labels=None):
     if handles is None:
         handles, labels = ax.get_legend_handles_labels()
     return ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, frameon=False)
+
+
+def legend_below(ax, ncol: int = 3):
+    """The legend under the axes, below its tick labels and axis label, off the data."""
+    return ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=ncol, borderaxespad=0.0, frameon=False,
+                     fontsize="small")
 
 
 def timeseries_panel(ax, curves: list[dict], *, title: str | None = None, legend: bool = True) -> None:
@@ -599,7 +615,7 @@ def brain_figure(ds):
     ax.set_xlabel("time (min)")
     ax.set_ylabel("flow (mL/s; + from 'from' to 'to')")
     ax.set_title(f"(b) a {float(ds.attrs['big_bubble_mm']):g} mm rigid bubble lodges in L_M1 at 0.5 min", loc="left")
-    ax.legend(fontsize="x-small")
+    legend_below(ax)
     ax = fig.add_subplot(grid[1, 1])
     th = ds["threshold"].values
     for j, s in enumerate(th):
@@ -608,7 +624,7 @@ def brain_figure(ds):
     ax.set_xticks(x, names)
     ax.set_ylabel("tissue without flow (mL)")
     ax.set_title(f"(c) the example measured emboli entering at L_M1: {members} runs", loc="left")
-    ax.legend(fontsize="x-small")
+    legend_below(ax)
     _label(fig, f"embolus figure 8, seed {ds.attrs['seed']}{', quick' if str(ds.attrs.get('quick')) == '1' else ''}")
     return fig
 
