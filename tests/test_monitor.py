@@ -144,6 +144,8 @@ def test_submit_is_all_or_nothing_and_names_the_item_and_field(tmp_path):
             ({"time_s": 1.0, "radius_mm": 0.1, "id": "x" * 65}, InvalidValue, "must be 1 to 64 letters"),
             ({"time_s": 1.0, "radius_mm": 0.1, "id": 7}, InvalidType, "emboli[1].id = 7: must be a string"),
             ("a string", InvalidType, "emboli[1] = 'a string': must be an object"),
+            ({"time": 30.0, "diameter_um": 40}, InvalidValue, "emboli[1].time: not a field of a detection; give time_s"),
+            ({"time_s": 1.0, "diameter": 40}, InvalidValue, "emboli[1].diameter: not a field of a detection"),
         ]
         for item, kind, words in bad:
             with pytest.raises(kind) as err:

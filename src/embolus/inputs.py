@@ -115,11 +115,15 @@ def _from_text(where: str, row: dict) -> dict:
     return out
 
 
+DETECTION_FIELDS = ("time_s", *SIZE_COLUMNS, "id")
+
+
 def check_detection(where: str, item, *, text: bool = False) -> Detection:
     """One detection given as a mapping (a JSON object), checked as a row of an emboli file is:
     ``time_s`` (optional here), exactly one of ``diameter_um`` (um) or ``radius_mm`` (mm), and an
-    optional ``id`` (1 to :data:`ID_MAX` letters, digits or ``._:-``). Other keys are ignored, as
-    other columns of a file are.
+    optional ``id`` (1 to :data:`ID_MAX` letters, digits or ``._:-``). Any other key of an object is
+    refused, so that a misspelt ``time`` is not taken as a detection timed on arrival; a CSV row's
+    other columns (``text``) are ignored, as other columns of a file are.
 
     Parameters
     ----------
@@ -151,12 +155,21 @@ def check_detection(where: str, item, *, text: bool = False) -> Detection:
     embolus.validation.InvalidValue: emboli[1].radius_mm = -1: must not be below 0
     >>> check_detection("line 7", {"time_s": " 3.5", "diameter_um": "20", "id": ""}, text=True).radius_mm
     0.01
+    >>> check_detection("emboli[2]", {"time": 30, "diameter_um": 100})
+    Traceback (most recent call last):
+    ...
+    embolus.validation.InvalidValue: emboli[2].time: not a field of a detection; give time_s, diameter_um or radius_mm, and id
     """
     if not isinstance(item, dict):
         raise InvalidType(f"{where} = {item!r:.80}: must be an object with time_s, one of diameter_um or radius_mm, "
                           "and an optional id")
     if text:
         item = _from_text(where, item)
+    else:
+        unknown = [k for k in item if k not in DETECTION_FIELDS]
+        if unknown:
+            raise InvalidValue(f"{where}.{str(unknown[0])[:40]}: not a field of a detection; give time_s, "
+                               f"{' or '.join(SIZE_COLUMNS)}, and id")
     time_s = item.get("time_s")
     if time_s is not None:
         time_s = _item_number(where, "time_s", time_s)

@@ -75,7 +75,7 @@ def _check_values(where: str, records) -> None:
     """Hold every detection of ``records`` to what the monitor accepts (a hand-edited journal too)."""
     for r in records:
         if "clock_s" not in r:
-            check_detection(where, {**r, "diameter_um": None})
+            check_detection(where, {k: r[k] for k in ("time_s", "radius_mm", "id") if k in r})
 
 
 class Journal:
