@@ -544,3 +544,20 @@ def test_plot_titles_name_the_anatomy_its_variant_and_inlet():
     own = embolus.Scenario(anatomy="examples/network.json", terminal_radius=SMALL)
     assert plots.scenario_title(own).startswith("network.json, $A_g$ = 1")
     assert plots.scenario_title(embolus.Scenario(tree="examples/tree.csv")).startswith("tree tree.csv, ")
+
+
+def test_the_forest_carries_its_trees_derived_arrays_as_the_structure_would_give_them():
+    from embolus.simulation import tree_for
+    from embolus.tree import Tree, symmetric_tree
+    from embolus.treegen import asymmetric_tree
+
+    forests = [
+        network.forest([asymmetric_tree(0.6, spread=0.3, root_radius_mm=0.2, terminal_radius_mm=0.03, seed=3),
+                        symmetric_tree(1), symmetric_tree(5)], [5.0, 2.0, 7.0]),
+        tree_for(embolus.Scenario(anatomy="willis", terminal_radius=0.2)),
+    ]
+    for f in forests:
+        derived = Tree(f.parent.copy(), f.child_start.copy(), f.radius.copy(), f.length.copy(), f.viscosity)
+        for name in ("resistance", "n_terminals_below", "terminals", "max_depth", "max_children"):
+            x, y = getattr(f, name), getattr(derived, name)
+            assert np.array_equal(x, y) and np.asarray(x).dtype == np.asarray(y).dtype, name

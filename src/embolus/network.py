@@ -727,15 +727,15 @@ def forest(trees: list[Tree], lengths_mm) -> Tree:
     check_memory(n, "the forest of territory trees")
     # breadth-first over the forest: depth by depth, tree by tree. Each tree is breadth-first already, so
     # every (depth, tree) block is a contiguous run of that tree's vessels, copied as slices; parents and
-    # children move with their blocks.
+    # children move with their blocks, and so do the trees' derived arrays (resistances, terminals below).
     deepest = max(t.max_depth for t in trees)
-    bounds = np.array([np.searchsorted(t.depth(), np.arange(deepest + 3)) for t in trees])  # (tree, depth + 1)
+    bounds = np.array([_depth_bounds(t, deepest + 3) for t in trees])  # (tree, depth + 1)
     sizes_td = np.diff(bounds, axis=1)[:, : deepest + 2]  # vessels of each tree at each depth (one empty depth past the end)
     off = 1 + np.concatenate(([0], np.cumsum(sizes_td.T.ravel())[:-1])).reshape(deepest + 2, len(trees)).T  # (tree, depth)
     parent = np.empty(n, dtype=np.int32)
     child_start = np.empty(n + 1, dtype=np.int32)
-    radius = np.empty(n)
-    length = np.empty(n)
+    radius, length, resistance = np.empty(n), np.empty(n), np.empty(n)
+    below = np.empty(n, dtype=np.int32)
     parent[0], child_start[0], child_start[n] = -1, 1, n
     radius[0] = max(float(t.radius[0]) for t in trees)
     length[0] = radius[0]
@@ -748,10 +748,39 @@ def forest(trees: list[Tree], lengths_mm) -> Tree:
             to = slice(o, o + hi - lo)
             parent[to] = 0 if d == 0 else t.parent[lo:hi] - bounds[i, d - 1] + off[i, d - 1]
             child_start[to] = t.child_start[lo:hi] - bounds[i, d + 1] + off[i, d + 1]
-            radius[to] = t.radius[lo:hi]
-            length[to] = t.length[lo:hi]
-    length[1:len(trees) + 1] = np.asarray(lengths_mm, dtype=float) * MM
-    return Tree(parent, child_start, radius, length, trees[0].viscosity)
+            for out, a in ((radius, t.radius), (length, t.length), (resistance, t.resistance), (below, t.n_terminals_below)):
+                out[to] = a[lo:hi]
+    roots = slice(1, len(trees) + 1)
+    length[roots] = np.asarray(lengths_mm, dtype=float) * MM
+    viscosity = trees[0].viscosity
+    resistance[roots] = poiseuille_resistance(radius[roots], length[roots], viscosity)
+    resistance[0] = poiseuille_resistance(radius[:1], length[:1], viscosity)[0]
+    below[0] = sum(t.n_terminals for t in trees)
+    # depth-first terminals: tree after tree, each in its own depth-first order, moved to their forest places
+    terminals = np.concatenate([_moved(t.terminals, bounds[i], off[i]) for i, t in enumerate(trees)]).astype(np.int32)
+    derived = (resistance, below, terminals, deepest + 1, max(len(trees), *(t.max_children for t in trees)))
+    return Tree(parent, child_start, radius, length, viscosity, derived=derived)
+
+
+def _depth_bounds(tree: Tree, count: int) -> np.ndarray:
+    """Where each depth begins in a breadth-first tree, for ``count`` depths (past the deepest: its size).
+
+    The first vessel of depth d + 1 is the first child of the first vessel of depth d, wherever its
+    children would start if it has none, so the bounds follow from ``child_start`` alone.
+    """
+    b = np.full(count, tree.n_vessels, dtype=np.int64)
+    b[0] = 0
+    for d in range(1, count):
+        if b[d - 1] >= tree.n_vessels:
+            break
+        b[d] = tree.child_start[b[d - 1]]
+    return b
+
+
+def _moved(v: np.ndarray, bounds: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """Forest places of a tree's vessels ``v``: each depth's block moves to its own offset."""
+    d = np.searchsorted(bounds, v, side="right") - 1
+    return v - bounds[d] + off[d]
 
 
 def territory_of_vessel(tree: Tree, n_territories: int) -> np.ndarray:
