@@ -635,3 +635,41 @@ def test_a_read_only_home_still_runs(tmp_path, tmpdir):
         assert p.returncode == 0, p.stderr
         assert "Traceback" not in p.stderr and "no locator" not in p.stderr
         assert all(line.startswith("embolus: ") for line in p.stderr.splitlines()), p.stderr
+
+
+# network files (--anatomy FILE) ---------------------------------------------------------------------------
+
+NET = ('{"inlets": {"in": {}}, "vessels": [{"id": "A", "from": "in", "to": "t", "radius_mm": RADIUS, "length_mm": 5}],'
+       ' "territories": [{"name": "T", "vessel": "A", "tissue_ml": 10, "levels": 3}]}')
+HOSTILE_NETS = [
+    ("[" * 100_000 + "]" * 100_000, ["nested too deeply"]),
+    ('{"a": ' * 50_000 + "1" + "}" * 50_000, ["nested too deeply"]),
+    (NET.replace("RADIUS", "1" + "0" * 400), ["radius_mm = a whole number of 1329 bits", "<= 50"]),
+    (NET.replace("RADIUS", "1" + "0" * 5000), ["not a network file", "4300 digits"]),
+    (NET.replace("RADIUS", "0.5").replace('"in": {}', '"in": {}, "in": {"pressure_mmhg": 90}'), ["'in' repeats"]),
+    (NET.replace("RADIUS", "0.5").replace('"id": "A"', '"id": "A\\u0000\\n"'), ["id = 'A\\x00\\n'", "printable"]),
+    (NET.replace("RADIUS", "0.5").replace('"id": "A"', '"id": "' + "A" * 100_000 + '"'), ["at most 200 printable"]),
+    (NET.replace("RADIUS", "0.5").encode("utf-16"), ["not a text file in UTF-8"]),
+    (NET.replace("RADIUS", "0.5").replace('"comment"', "").replace("{", '{"comment": "' + "x" * (17 << 20) + '", ', 1),
+     ["larger than 16 MiB"]),
+]
+
+
+@pytest.mark.parametrize("text, words", HOSTILE_NETS, ids=["deep-list", "deep-object", "huge-int", "4301-digits",
+                                                           "repeated-key", "control-chars", "1e5-char-id", "utf-16",
+                                                           "17MiB"])
+def test_hostile_network_files_get_one_line(capsys, tmp_path, text, words):
+    path = tmp_path / "net.json"
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    refused(capsys, ["run", "--anatomy", str(path), "--n-emboli", "2", "--quiet"], f"anatomy = '{path}'", *words)
+
+
+def test_a_network_file_with_a_byte_order_mark_runs(capsys, tmp_path):
+    path = tmp_path / "net.json"
+    path.write_bytes(b"\xef\xbb\xbf" + NET.replace("RADIUS", "0.5").encode())
+    assert main(["run", "--anatomy", str(path), "--n-emboli", "2", "--seed", "1", "--quiet"]) == 0, capsys.readouterr().err
+
+
+def test_a_whole_number_too_large_for_a_float_is_refused_naming_it():
+    with pytest.raises(InvalidValue, match=r"pressure = a whole number of 16610 bits: must be a finite number"):
+        embolus.Scenario(pressure=10**5000)

@@ -35,6 +35,9 @@ WILLIS_TERMINAL_MM = 0.5 * 2.0 ** (-17 / 3)
 KINDS = ("symmetric", "asymmetric", "file")
 #: the most vessels a network file may hold: it is solved densely after every change
 MAX_VESSELS = 2000
+#: the largest network file read, bytes, and the longest name in it, characters
+MAX_BYTES = 16 << 20
+MAX_NAME = 200
 
 
 class Territory(NamedTuple):
@@ -127,7 +130,9 @@ def _number(rows, value, name, key, row, section="vessels"):
 def _text(rows, entry, key, row, section):
     value = entry.get(key)
     if not isinstance(value, str) or not value.strip():
-        rows.fail(f"{key} = {value!r}: must be a name (text)", row, section)
+        rows.fail(f"{key} = {value!r:.80}: must be a name (text)", row, section)
+    if len(value) > MAX_NAME or not value.isprintable():
+        rows.fail(f"{key} = {value!r:.80}: must be a name of at most {MAX_NAME} printable characters", row, section)
     return value.strip()
 
 
@@ -293,13 +298,33 @@ def _reachable(n: int, frm: np.ndarray, to: np.ndarray, start) -> np.ndarray:
 @functools.lru_cache(maxsize=8)
 def _read(path: str, stamp) -> Network:
     try:
-        with open(path, encoding="utf-8") as fh:
-            data = json.load(fh)
-    except (OSError, UnicodeDecodeError) as exc:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_BYTES + 1)
+    except OSError as exc:
         raise InvalidValue(f"anatomy = {path!r}: cannot be read ({exc.__class__.__name__})") from None
+    if len(raw) > MAX_BYTES:
+        raise InvalidValue(f"anatomy = {path!r}: larger than {MAX_BYTES >> 20} MiB; a network file holds at most "
+                           f"{MAX_VESSELS} vessels")
+    try:
+        data = json.loads(raw.decode("utf-8-sig"), object_pairs_hook=_unique_keys)  # a byte-order mark is accepted
+    except UnicodeDecodeError as exc:
+        raise InvalidValue(f"anatomy = {path!r}: not a text file in UTF-8 (byte {exc.start + 1})") from None
     except json.JSONDecodeError as exc:
         raise InvalidValue(f"anatomy = {path!r}, line {exc.lineno}: not JSON ({exc.msg})") from None
+    except RecursionError:
+        raise InvalidValue(f"anatomy = {path!r}: nested too deeply to be a network file") from None
+    except ValueError as exc:  # a repeated key, or a whole number of more digits than Python converts
+        raise InvalidValue(f"anatomy = {path!r}: not a network file ({str(exc).splitlines()[0][:200]})") from None
     return parse(data, path, os.path.dirname(os.path.abspath(path)))
+
+
+def _unique_keys(pairs):
+    out = dict(pairs)
+    if len(out) < len(pairs):
+        seen = set()
+        twice = next(k for k, _ in pairs if k in seen or seen.add(k))
+        raise ValueError(f"the key {twice[:80]!r} repeats in one object")
+    return out
 
 
 def load(anatomy: str, variant: str | None = None) -> Network:

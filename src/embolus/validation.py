@@ -42,7 +42,11 @@ def check_real(name, value, low=None, high=None, *, strict_low=False, strict_hig
     why = f" ({why})" if why else ""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise InvalidType(f"{name} = {value!r}: must be {_describe(low, high, strict_low, strict_high)}{why}")
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # a whole number too large for a float (its repr may be too long to print)
+        raise InvalidValue(f"{name} = a whole number of {value.bit_length()} bits: must be "
+                           f"{_describe(low, high, strict_low, strict_high)}{why}") from None
     bad = not math.isfinite(x)
     bad = bad or (low is not None and (x <= low if strict_low else x < low))
     bad = bad or (high is not None and (x >= high if strict_high else x > high))
