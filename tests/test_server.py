@@ -579,3 +579,15 @@ def test_the_example_script_posts_a_file_and_a_retry_counts_nothing_twice(served
                              capture_output=True, text=True, timeout=60, check=True).stdout
         assert expected in out
     assert len(m.items) == 200
+
+
+def test_a_whole_number_too_large_for_a_float_is_a_400_naming_it(served, tmp_path):
+    from embolus import Monitor, Scenario
+
+    with Monitor(Scenario(levels=4, root_radius=0.1), journal=str(tmp_path / "j.jsonl"), members=1, seed=1, clock="data") as m:
+        s, _ = served(m)
+        for path, body in (("/api/clock", '{"time_s": 1' + "0" * 400 + "}"),
+                           ("/api/emboli", '{"time_s": 1' + "0" * 400 + ', "diameter_um": 50}')):
+            status, _, data = call(s, "POST", path, body.encode())
+            assert status == 400 and "time_s" in one_line_error(data), (path, data)
+        assert m.now_s() == 0.0 and m.detections() == []

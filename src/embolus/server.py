@@ -691,7 +691,7 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
         if isinstance(body["time_s"], bool) or not isinstance(body["time_s"], (int, float)):
             raise Refused(400, f"time_s = {json.dumps(body['time_s'])[:80]}: must be a number, s")
         try:
-            await asyncio.to_thread(monitor.set_clock, float(body["time_s"]))
+            await asyncio.to_thread(monitor.set_clock, body["time_s"])
         except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
             raise refused_input(exc) from None
         return JSONResponse({"now_s": monitor.now_s()})
