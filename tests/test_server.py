@@ -591,3 +591,53 @@ def test_a_whole_number_too_large_for_a_float_is_a_400_naming_it(served, tmp_pat
             status, _, data = call(s, "POST", path, body.encode())
             assert status == 400 and "time_s" in one_line_error(data), (path, data)
         assert m.now_s() == 0.0 and m.detections() == []
+
+
+def test_a_slow_request_is_dropped_and_the_event_stream_kept(served, monkeypatch):
+    monkeypatch.setattr(server_module, "REQUEST_TIMEOUT_S", 0.5)
+    s, m = served()
+    host, port = s.socket.getsockname()[:2]
+    socks = [socket.create_connection((host, port), timeout=10) for _ in range(5)]
+    idle, slow, short_body, chunked, events = socks
+    slow.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ")
+    short_body.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                       b"Content-Length: 100\r\n\r\n[")
+    chunked.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                    b"Transfer-Encoding: chunked\r\n\r\n1\r\n[\r\n")
+    events.sendall(b"GET /api/events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+    start = time.monotonic()
+    try:
+        for _ in range(8):  # a byte every 0.25 s: the headers never end
+            slow.sendall(b"a")
+            time.sleep(0.25)
+    except OSError:
+        pass
+    assert idle.recv(100) == b"" and slow.recv(100) == b""  # closed, without an answer
+    for sock in (short_body, chunked):
+        reply = recv_reply(sock)
+        assert reply.startswith(b"HTTP/1.1 408") and b"did not arrive within 0.5 s" in reply, reply[-200:]
+    assert time.monotonic() - start < 5
+    events.settimeout(0.5)
+    assert events.recv(65536).startswith(b"HTTP/1.1 200")  # a stream is no slow request
+    time.sleep(1.0)
+    status, _, data = call(s, "GET", "/api/forecast")
+    assert status == 200
+    assert m.calls == 0
+    for sock in socks:
+        sock.close()
+
+
+def test_a_client_that_goes_away_mid_body_is_no_internal_error(served):
+    notices = Notices(stream=None)
+    m = FakeMonitor()
+    s = MonitorServer(m, port=0, notices=notices, poll_s=0.05).start()
+    host, port = s.socket.getsockname()[:2]
+    with socket.create_connection((host, port), timeout=10) as sock:
+        sock.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                     b"Content-Length: 100\r\n\r\n[")
+    time.sleep(0.5)
+    try:
+        assert call(s, "GET", "/api/forecast")[0] == 200
+        assert notices.count == 0 and m.calls == 0, notices.latest()
+    finally:
+        s.stop()

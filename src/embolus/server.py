@@ -23,6 +23,7 @@ import asyncio
 import collections
 import contextlib
 import csv
+import functools
 import hashlib
 import hmac
 import ipaddress
@@ -40,6 +41,9 @@ from .validation import InvalidType, InvalidValue
 
 #: the largest request body accepted, bytes
 MAX_BODY = 1 << 20
+#: the longest a request's headers, or its body, may take to arrive, s (a client that sends them
+#: a byte at a time would hold its connection for ever)
+REQUEST_TIMEOUT_S = 10.0
 #: the dashboard's files, by the names under /static/ that serve them, and their media types
 ASSETS = {
     "dashboard.js": "text/javascript; charset=utf-8",
@@ -604,6 +608,7 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
     """
     from starlette.applications import Starlette
     from starlette.exceptions import HTTPException
+    from starlette.requests import ClientDisconnect
     from starlette.responses import HTMLResponse, JSONResponse, Response, StreamingResponse
     from starlette.routing import Route
 
@@ -629,6 +634,8 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
                 response = await endpoint(request)
             except Refused as exc:
                 return error(exc.status, str(exc), {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None)
+            except ClientDisconnect:  # the client went away before its body arrived: no one to answer, no fault of ours
+                return error(400, "the client went away before its body arrived")
             except Exception as exc:  # a fault of ours: one line to the operator, one line to the client
                 notices.add(f"internal error on {request.method} {request.url.path}: {type(exc).__name__}: {exc}")
                 return error(500, f"internal error ({type(exc).__name__}); the detection was not kept unless acknowledged")
@@ -648,10 +655,14 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
         if length is not None and (not length.isdigit() or int(length) > MAX_BODY):
             raise Refused(413 if length.isdigit() else 400, f"the body must be at most {MAX_BODY} bytes")
         body = bytearray()
-        async for chunk in request.stream():
-            body += chunk
-            if len(body) > MAX_BODY:
-                raise Refused(413, f"the body must be at most {MAX_BODY} bytes")
+        try:
+            async with asyncio.timeout(REQUEST_TIMEOUT_S):
+                async for chunk in request.stream():
+                    body += chunk
+                    if len(body) > MAX_BODY:
+                        raise Refused(413, f"the body must be at most {MAX_BODY} bytes")
+        except TimeoutError:
+            raise Refused(408, f"the body did not arrive within {REQUEST_TIMEOUT_S:g} s") from None
         return parse_json(bytes(body))
 
     async def dashboard(request):
@@ -719,6 +730,51 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
     app = Starlette(routes=routes, exception_handlers={HTTPException: http_error}, lifespan=lifespan)
     app.state.halt = halt
     return app
+
+
+@functools.cache
+def _protocol():
+    """uvicorn's h11 protocol, with a deadline for the headers of each request on a connection."""
+    from uvicorn.protocols.http.h11_impl import H11Protocol
+
+    class Protocol(H11Protocol):
+        _deadline = None
+
+        def _between_requests(self) -> bool:
+            return self.cycle is None or self.cycle.response_complete
+
+        def _arm(self) -> None:
+            self._disarm()
+            self._deadline = self.loop.call_later(REQUEST_TIMEOUT_S, self._expire)
+
+        def _disarm(self) -> None:
+            if self._deadline is not None:
+                self._deadline.cancel()
+                self._deadline = None
+
+        def _expire(self) -> None:
+            if self._between_requests() and not self.transport.is_closing():
+                self.transport.close()
+
+        def connection_made(self, transport) -> None:
+            super().connection_made(transport)
+            self._arm()
+
+        def data_received(self, data: bytes) -> None:
+            super().data_received(data)
+            if not self._between_requests():
+                self._disarm()
+
+        def on_response_complete(self) -> None:
+            super().on_response_complete()
+            if self._between_requests():
+                self._arm()
+
+        def connection_lost(self, exc) -> None:
+            self._disarm()
+            super().connection_lost(exc)
+
+    return Protocol
 
 
 def listen(host: str, port: int) -> socket.socket:
@@ -817,7 +873,7 @@ class MonitorServer:
         self.halt = threading.Event()
         self.app = create_app(monitor, token=token, notices=self.notices, poll_s=poll_s, halt=self.halt,
                               loopback=is_loopback(self.socket.getsockname()[0]))
-        config = uvicorn.Config(self.app, log_level="warning", access_log=False, timeout_graceful_shutdown=2,
+        config = uvicorn.Config(self.app, http=_protocol(), log_level="warning", access_log=False, timeout_graceful_shutdown=2,
                                 lifespan="on", h11_max_incomplete_event_size=64 * 1024, server_header=False)
         halt = self.halt
 
