@@ -673,3 +673,33 @@ def test_a_network_file_with_a_byte_order_mark_runs(capsys, tmp_path):
 def test_a_whole_number_too_large_for_a_float_is_refused_naming_it():
     with pytest.raises(InvalidValue, match=r"pressure = a whole number of 16610 bits: must be a finite number"):
         embolus.Scenario(pressure=10**5000)
+
+
+# the monitor's journal ---------------------------------------------------------------------------------------
+
+JOURNAL_LINES = [
+    (b"[" * 100_000 + b"]" * 100_000, "line 2 is not a record"),
+    (b'{"records": [{"time_s": 1' + b"0" * 400 + b', "radius_mm": 0.02}]}', "line 2 is not a record"),
+    (b'{"records": [{"clock_s": 1' + b"0" * 400 + b"}]}", "line 2 is not a record"),
+    (b'{"records": [{"clock_s": true}]}', "line 2 is not a record"),
+    (b'{"records": [{"clock_s": 1e300}]}', "record 1, a move of the clock: clock_s = 1e+300: must be a finite number >= 0"),
+    (b'{"records": [{"clock_s": -5}]}', "clock_s = -5"),
+    (b'{"records": [{"time_s": 1, "radius_mm": 0.02, "id": "a"}, {"time_s": 2, "radius_mm": 0.03, "id": "a"}]}',
+     "detection 2.id = 'a' repeats detection 1"),
+]
+
+
+@pytest.mark.parametrize("line, words", JOURNAL_LINES, ids=["deep", "huge-time", "huge-clock", "bool-clock", "clock-1e300",
+                                                            "clock-negative", "repeated-id"])
+def test_a_hand_made_journal_line_is_refused_in_one_line_and_the_file_kept(tmp_path, line, words):
+    from embolus.journal import Journal
+
+    path = tmp_path / "case.jsonl"
+    sc = embolus.Scenario(levels=4, root_radius=0.1)
+    Journal.open(path, sc, seed=1, members=1, clock="data").close()
+    path.write_bytes(path.read_bytes() + line + b"\n")
+    before = path.read_bytes()
+    with pytest.raises(InvalidValue, match="journal = ") as exc:
+        Journal.open(path, sc, seed=1, members=1, clock="data")
+    assert words in str(exc.value) and "\n" not in str(exc.value)
+    assert path.read_bytes() == before

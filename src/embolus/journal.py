@@ -61,14 +61,17 @@ def _lock(fh, where: str) -> None:
         raise InvalidValue(f"{where}: is in use by another monitor (one journal, one monitor)") from None
 
 
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and abs(x) <= 1e308 and math.isfinite(x)
+
+
 def _is_record(r) -> bool:
     if not isinstance(r, dict):
         return False
     if "clock_s" in r:
-        return isinstance(r["clock_s"], (int, float)) and math.isfinite(r["clock_s"])
+        return _finite(r["clock_s"])
     ident = r.get("id")
-    return (isinstance(r.get("time_s"), (int, float)) and isinstance(r.get("radius_mm"), (int, float))
-            and math.isfinite(r["time_s"]) and math.isfinite(r["radius_mm"])
+    return (_finite(r.get("time_s")) and _finite(r.get("radius_mm"))
             and (ident is None or (isinstance(ident, str) and 0 < len(ident) <= ID_MAX and ID_CHARS.issuperset(ident))))
 
 
@@ -213,7 +216,7 @@ class Journal:
         for i, line in enumerate(lines):
             try:
                 value = json.loads(line)
-            except (ValueError, UnicodeDecodeError):
+            except (ValueError, UnicodeDecodeError, RecursionError):
                 value = None
             ok = isinstance(value, dict) and (
                 (i == 0 and value.get("title") == TITLE) or
@@ -228,9 +231,20 @@ class Journal:
             raise InvalidValue(f"{where}: not a journal of embolus (it has no header line)")
         header = parsed[0]
         records = [r for batch in parsed[1:] for r in batch["records"]]
+        ids = {}
         for i, r in enumerate(records):  # a hand-edited journal is held to what the monitor accepts
-            if "clock_s" not in r:
-                check_detection(f"{where}: detection {i + 1}", {"time_s": None, **r, "diameter_um": None})
+            if "clock_s" in r:
+                try:
+                    check_range("clock_s", r["clock_s"], "time_s")
+                except InvalidValue as exc:
+                    raise InvalidValue(f"{where}: record {i + 1}, a move of the clock: {exc}") from None
+                continue
+            check_detection(f"{where}: detection {i + 1}", {"time_s": None, **r, "diameter_um": None})
+            if r.get("id") is not None:
+                if r["id"] in ids:
+                    raise InvalidValue(f"{where}: detection {i + 1}.id = {r['id']!r} repeats detection {ids[r['id']] + 1}; "
+                                       "the monitor keeps one detection per id (the journal is damaged; it is kept as it is)")
+                ids[r["id"]] = i
         recovered = None
         if cut is not None:
             fh.truncate(good)
