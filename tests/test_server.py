@@ -430,6 +430,7 @@ SMALL = ["--levels", "6", "--members", "2", "--seed", "4", "--quiet"]
     (["--members", "0"], "members"),
     (["--emboli", "REPLAY"], "detections"),
     (["--follow", "."], "is a folder"),
+    (["--follow", "/dev/zero"], "not a regular file"),
     (["--follow", "JOURNAL"], "same file"),
     (["--journal", "."], "is a folder"),
     (["--journal", "no/such/folder/j.jsonl"], "does not exist"),
@@ -641,3 +642,41 @@ def test_a_client_that_goes_away_mid_body_is_no_internal_error(served):
         assert notices.count == 0 and m.calls == 0, notices.latest()
     finally:
         s.stop()
+
+
+def test_follow_takes_a_long_file_in_few_calls_and_skips_only_the_bad_line(tmp_path, monkeypatch):
+    import embolus.monitor
+
+    monkeypatch.setattr(embolus.monitor, "MAX_ITEMS", 100)
+    path = tmp_path / "doppler.csv"
+    path.write_text("time_s,diameter_um\n" + "".join(f"{i},{'-5' if i == 500 else '20'}\n" for i in range(1000)))
+    m, notes = FakeMonitor(), Notices(stream=None)
+    real, calls = m.submit, []
+
+    def at_most_max_items(items):
+        calls.append(len(items) if isinstance(items, list) else 1)
+        if isinstance(items, list) and len(items) > embolus.monitor.MAX_ITEMS:
+            raise InvalidValue(f"emboli: {len(items)} detections in one call")
+        if any(isinstance(it, dict) and it.get("diameter_um", 0) < 0 for it in (items if isinstance(items, list) else [items])):
+            raise InvalidValue("emboli[0].diameter_um = -5: must not be below 0")
+        return real(items)
+
+    m.submit = at_most_max_items
+    with running(Follower(str(path), m, notes, poll_s=0.02)):
+        wait_for(lambda: len(m.items) == 999)
+    assert [t for t in texts(notes) if "skipped" in t] == ["--follow doppler.csv line 502: diameter_um = -5: must not be below 0; skipped"]
+    assert len(calls) < 40, calls  # ten calls of 100, and a few halves around the bad line; not one per line
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="POSIX FIFOs")
+def test_follow_of_a_pipe_or_a_repeated_column_reads_nothing_and_never_hangs(tmp_path):
+    fifo = tmp_path / "doppler.csv"
+    os.mkfifo(fifo)
+    m, notes = FakeMonitor(), Notices(stream=None)
+    with running(Follower(str(fifo), m, notes, poll_s=0.02)):  # its open would wait for a writer for ever
+        wait_for(lambda: any("not a regular file" in t for t in texts(notes)))
+    twice = tmp_path / "twice.csv"
+    twice.write_text("time_s,diameter_um,diameter_um\n1,5,6\n")
+    with running(Follower(str(twice), m, notes, poll_s=0.02)):
+        wait_for(lambda: any("names diameter_um twice" in t for t in texts(notes)))
+    assert m.items == []

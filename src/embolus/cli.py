@@ -398,6 +398,8 @@ def cmd_monitor(args) -> int:
     check_apart([("--journal", args.journal)], input_files(args, scenario) + feeds)
     if args.follow is not None and os.path.isdir(args.follow):
         raise UsageError(f"--follow = {args.follow!r}: is a folder, not a file")
+    if args.follow is not None and os.path.exists(args.follow) and not os.path.isfile(args.follow):
+        raise UsageError(f"--follow = {args.follow!r}: is not a regular file (a device, a pipe or a socket)")
     if args.replay is not None:
         load_emboli(check_path("--replay", args.replay), "--replay")
     sock = listen(args.host, args.port)  # a port in use is refused before the journal is touched

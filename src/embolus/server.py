@@ -23,6 +23,7 @@ import asyncio
 import collections
 import contextlib
 import csv
+import errno
 import functools
 import hashlib
 import hmac
@@ -31,6 +32,7 @@ import json
 import math
 import os
 import socket
+import stat
 import sys
 import threading
 import time
@@ -271,20 +273,27 @@ class _Feed(threading.Thread):
             self.notices.add(f"{self.name[8:]} stopped: {type(exc).__name__}: {exc}")
 
     def submit(self, labelled: list[tuple[str, dict]], where: str) -> None:
-        """The detections all at once; when that is refused, one by one, so that only the bad ones
-        are skipped, each said in one line: ``where label: why; skipped``."""
+        """The detections in as few calls as the monitor takes; a refused call is split in halves, so
+        that only the bad ones are skipped (in a few calls, not one per detection), each said in one
+        line: ``where label: why; skipped``."""
+        from .monitor import MAX_ITEMS
+
+        for lo in range(0, len(labelled), MAX_ITEMS):
+            self._submit(labelled[lo:lo + MAX_ITEMS], where)
+
+    def _submit(self, labelled: list[tuple[str, dict]], where: str) -> None:
         if not labelled:
             return
         try:
-            self.monitor.submit([item for _, item in labelled])
+            self.monitor.submit([item for _, item in labelled] if len(labelled) > 1 else labelled[0][1])
             return
-        except (InvalidValue, InvalidType, ValueError, TypeError):
-            pass
-        for label, item in labelled:
-            try:
-                self.monitor.submit(item)
-            except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
-                self.notices.add(f"{where} {label}: {_without_item(exc)}; skipped")
+        except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
+            if len(labelled) == 1:
+                self.notices.add(f"{where} {labelled[0][0]}: {_without_item(exc)}; skipped")
+                return
+        half = len(labelled) // 2
+        self._submit(labelled[:half], where)
+        self._submit(labelled[half:], where)
 
 
 class Follower(_Feed):
@@ -345,6 +354,9 @@ class Follower(_Feed):
 
     def check_header(self, header: list[str]) -> str | None:
         sizes = [c for c in self.SIZE if c in header]
+        twice = sorted({c for c in header if header.count(c) > 1 and c in ("time_s", "id", *self.SIZE)})
+        if twice:
+            return f"its header names {', '.join(twice)} twice"
         if len(sizes) != 1:
             return f"its header must name one of {' or '.join(self.SIZE)} (it names: {', '.join(header)})"
         return None
@@ -354,7 +366,7 @@ class Follower(_Feed):
         while not self._halt.is_set():
             if fh is None:
                 try:
-                    fh = open(self.path, "rb")
+                    fh = _open_regular(self.path)
                 except FileNotFoundError:
                     if not waited:
                         self.notices.add(f"--follow {self.name_}: waiting for the file to appear")
@@ -420,6 +432,18 @@ class Follower(_Feed):
             return False
         own = os.fstat(fh.fileno())
         return (st.st_ino, st.st_dev) != (own.st_ino, own.st_dev) or st.st_size < fh.tell()
+
+
+def _open_regular(path: str):
+    """``path`` opened for reading in binary, or OSError when it is no regular file (a FIFO, whose open
+    would wait for a writer, is opened without waiting and refused)."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise OSError(errno.EINVAL, "not a regular file: a folder, a device, a pipe or a socket")
+    if hasattr(os, "set_blocking"):
+        os.set_blocking(fd, True)
+    return os.fdopen(fd, "rb")
 
 
 def _without_item(exc) -> str:
