@@ -703,3 +703,31 @@ def test_a_hand_made_journal_line_is_refused_in_one_line_and_the_file_kept(tmp_p
         Journal.open(path, sc, seed=1, members=1, clock="data")
     assert words in str(exc.value) and "\n" not in str(exc.value)
     assert path.read_bytes() == before
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("seed", "abc", "its header's seed = 'abc': must be a whole number"),
+    ("seed", [1], "its header's seed = [1]"),
+    ("start_epoch_s", "abc", "its header's start_epoch_s = 'abc'"),
+    ("start_epoch_s", None, "its header's start_epoch_s = None"),
+    ("start_epoch_s", -1e300, "its header's start_epoch_s = -1e+300: must be a finite number >= 0"),
+    ("start_epoch_s", 10**400, "start_epoch_s = a whole number of 1329 bits"),
+], ids=["seed-text", "seed-list", "epoch-text", "epoch-null", "epoch-negative", "epoch-huge"])
+def test_a_hand_made_journal_header_is_refused_in_one_line(tmp_path, capsys, key, value, words):
+    import json
+    import socket
+
+    from embolus.journal import Journal
+
+    path = tmp_path / "case.jsonl"
+    args = ["--levels", "4", "--root-radius", "0.1", "--members", "1"]
+    Journal.open(path, embolus.Scenario(levels=4, root_radius=0.1), seed=1, members=1, clock="wall").close()
+    header = json.loads(path.read_text())
+    header[key] = value
+    path.write_text(json.dumps(header) + "\n")
+    before = path.read_bytes()
+    with socket.socket() as free:
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    refused(capsys, ["monitor", "--journal", str(path), *args, "--port", str(port), "--quiet"], f"journal = '{path}'", words)
+    assert path.read_bytes() == before

@@ -29,7 +29,7 @@ from .fileio import atomic_path, check_writable
 from .inputs import ID_CHARS, ID_MAX, check_detection
 from .scenario import Scenario
 from .simulation import check_seed, new_seed
-from .validation import InvalidType, InvalidValue, check_choice, check_range
+from .validation import InvalidType, InvalidValue, check_choice, check_range, check_real
 
 __all__ = ["CLOCKS", "Journal"]
 
@@ -273,6 +273,14 @@ class Journal:
             if value is not None and str(was) != str(value):
                 raise InvalidValue(f"{where}: was made with {name} = {was}, not {value}; give the same options, "
                                    "or start another journal")
+        seed = header.get("seed")
+        try:
+            check_seed(int(seed) if isinstance(seed, str) and seed.isdigit() and len(seed) < 100 else seed)
+            check_range("members", header.get("members"))
+            if header.get("clock") == "wall":
+                check_real("start_epoch_s", header.get("start_epoch_s"), 0.0, 1e11, why="s since 1970, when the journal began")
+        except (InvalidValue, InvalidType) as exc:
+            raise InvalidValue(f"{where}: its header's {str(exc)[:200]}; the journal is damaged (it is kept as it is)") from None
 
     def append(self, records: list[dict]) -> None:
         """Append ``records`` as one line; it is written, flushed and fsync'd before this returns.
