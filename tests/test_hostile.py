@@ -731,3 +731,24 @@ def test_a_hand_made_journal_header_is_refused_in_one_line(tmp_path, capsys, key
         port = free.getsockname()[1]
     refused(capsys, ["monitor", "--journal", str(path), *args, "--port", str(port), "--quiet"], f"journal = '{path}'", words)
     assert path.read_bytes() == before
+
+
+# anatomy options that contradict, wherever they are given --------------------------------------------------
+
+def test_an_anatomy_with_levels_or_a_root_radius_is_refused_in_a_config_and_a_sweep(capsys, tmp_path):
+    config = tmp_path / "case.toml"
+    config.write_text('anatomy = "willis"\nterminal_radius = 0.3\nlevels = 4\n')
+    refused(capsys, ["run", "--config", str(config), "--quiet"], "levels = 4 and anatomy = 'willis'", "give one, not both")
+    out = tmp_path / "sweep.nc"
+    refused(capsys, ["sweep", "--anatomy", "willis", "--terminal-radius", "0.3", "--x", "root_radius=0.3,0.4", "--members", "1",
+                     "--n-emboli", "5", "--seed", "1", "--quiet", "--output", str(out)], "root_radius = 0.3 and anatomy")
+    assert not out.exists()
+    with pytest.raises(InvalidValue, match="levels = 6 and anatomy"):
+        embolus.Scenario(anatomy="willis", levels=6)
+
+
+def test_an_inlet_with_an_emboli_file_that_names_each_inlet_is_refused(capsys, tmp_path):
+    emboli = csv(tmp_path / "emboli.csv", "time_s,radius_mm,inlet\n1,0.05,aorta\n2,0.05,L_M1\n")
+    refused(capsys, ["run", "--anatomy", "willis", "--terminal-radius", "0.3", "--emboli", emboli, "--inlet", "L_A2", "--quiet"],
+            "inlet = 'L_A2' and emboli = ", "give one, not both")
+    assert embolus.Scenario(anatomy="willis", terminal_radius=0.3, emboli=emboli).inlet == "aorta"

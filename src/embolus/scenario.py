@@ -342,6 +342,10 @@ class Scenario:
 
         if self.tree is not None:
             raise InvalidValue(f"tree = {self.tree!r} and anatomy = {self.anatomy!r}: give one, not both")
+        for name, default in (("levels", TREE_LEVELS), ("root_radius", ROOT_RADIUS_MM)):
+            if getattr(self, name) != default:
+                raise InvalidValue(f"{name} = {getattr(self, name)!r} and anatomy = {self.anatomy!r}: the anatomy builds its own "
+                                   f"trees; give one, not both (terminal_radius sets the size of its trees)")
         if isinstance(self.anatomy, os.PathLike):
             set_(self, "anatomy", os.fspath(self.anatomy))
         net = network.load(self.anatomy, self.variant)
@@ -356,7 +360,10 @@ class Scenario:
         if self.emboli is not None:
             from .inputs import load_emboli_inlets
 
-            load_emboli_inlets(self.emboli, allowed=("aorta",) + net.vessel_ids)
+            column = load_emboli_inlets(self.emboli, allowed=("aorta",) + net.vessel_ids)
+            if column is not None and inlet != "aorta":
+                raise InvalidValue(f"inlet = {inlet!r} and emboli = {self.emboli!r}, whose inlet column names each "
+                                   "embolus's vessel: give one, not both")
         if self.angles == "embedded":
             raise InvalidValue("angles = 'embedded': not available with an anatomy; give angles = 'uniform' (the default)")
         network.count_vessels(net, self.gamma, self.terminal_radius, self.length_ratio, self.viscosity)  # checks the trees
