@@ -105,3 +105,77 @@ def test_monitor_with_any_option_values(capsys, tmp_path_factory, monkeypatch, o
     if any(flag == "--speed" for flag, _ in options):
         argv += ["--replay", replay]
     _check(capsys, tmp_path, argv, ["j.jsonl"])
+
+
+# the anatomy (docs/anatomy.md): its options, and network files with any value in any field -----------------
+
+WILLIS_NAMES = ["willis", "aorta", "L_M1", "R_A2", "ACoA", "L_MCA", "complete", "no-acoa", "fetal-pca-left", "WILLIS", ""]
+anatomy_values = st.one_of(st.sampled_from(WILLIS_NAMES + EXTREME + ["0.3", "0.5", "5", "50", "51", "0.0001"]), st.text(max_size=8))
+ANATOMY_BASE = ["--anatomy", "willis", "--terminal-radius", "0.3", "--n-emboli", "5", "--seed", "1", "--quiet", "--rigid"]
+# no --gamma or --length-ratio here: with the anatomy they set the size of the whole brain's trees
+ANATOMY_OPTIONS = ["--anatomy", "--variant", "--inlet", "--terminal-radius", "--levels", "--root-radius", "--tree", "--pressure",
+                   "--dt", "--t-max", "--emboli"]
+
+
+@settings(max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(options=st.lists(st.tuples(st.sampled_from(ANATOMY_OPTIONS), anatomy_values), min_size=1, max_size=3),
+       command=st.sampled_from(["run", "ensemble"]))
+def test_anatomy_options_with_any_values(capsys, tmp_path_factory, options, command):
+    tmp_path = tmp_path_factory.mktemp("fuzz")
+    argv = [command, *ANATOMY_BASE, *(["--members", "2", "--workers", "1"] if command == "ensemble" else [])]
+    for flag, value in options:
+        if flag == "--terminal-radius" and value not in ("0.3", "0.5", "5", "50") and not value.isalpha():
+            value = value if value in EXTREME + ["51", "0.0001"] else "0.3"  # never a brain of millions of vessels
+        argv += [f"{flag}={value}"]
+    _check(capsys, tmp_path, [*argv, "--output", str(tmp_path / "x.nc")], ["x.nc"])
+
+
+@settings(max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(axis=st.sampled_from(["terminal_radius", "variant", "inlet", "anatomy", "levels", "pressure"]), a=anatomy_values,
+       b=anatomy_values)
+def test_sweep_of_an_anatomy_with_any_axis(capsys, tmp_path_factory, axis, a, b):
+    tmp_path = tmp_path_factory.mktemp("fuzz")
+    if axis == "terminal_radius":
+        a, b = (v if v in ("0.3", "0.5", "5", "51", "nan", "garbage", "") else "0.3" for v in (a, b))
+    argv = ["sweep", *ANATOMY_BASE, "--members", "1", "--workers", "1", "--x", f"{axis}={a},{b}", "--output", str(tmp_path / "s.nc")]
+    _check(capsys, tmp_path, argv, ["s.nc"])
+
+
+json_values = st.recursive(
+    st.one_of(st.none(), st.booleans(), st.floats(), st.integers(-(10**400), 10**400), st.text(max_size=6),
+              st.sampled_from(["in", "A", "t", "T", "tree.csv", "/dev/zero", ".", "x" * 300])),
+    lambda inner: st.one_of(st.lists(inner, max_size=3), st.dictionaries(st.text(max_size=4), inner, max_size=3)),
+    max_leaves=6)
+NETWORK = {"inlets": {"in": {}}, "vessels": [{"id": "A", "from": "in", "to": "j", "radius_mm": 0.5, "length_mm": 5},
+                                             {"id": "B", "from": "j", "to": "t", "radius_mm": 0.4, "length_mm": 5}],
+           "territories": [{"name": "T", "vessel": "B", "tissue_ml": 10, "levels": 3}]}
+PLACES = [(), ("inlets",), ("inlets", "in"), ("vessels",), ("vessels", 0), ("vessels", 1), ("territories",), ("territories", 0)]
+
+
+@settings(max_examples=80, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(changes=st.lists(st.tuples(st.sampled_from(PLACES), st.sampled_from(["id", "from", "to", "radius_mm", "length_mm", "name",
+                                                                            "vessel", "tissue_ml", "levels", "terminal_radius_mm",
+                                                                            "asymmetric", "tree", "pressure_mmhg",
+                                                                            "pressure_trace", "inlets", "vessels", "in"]),
+                                  st.one_of(st.just("<delete>"), json_values)), min_size=1, max_size=3))
+def test_a_network_file_with_any_value_in_any_field(capsys, tmp_path_factory, changes):
+    import copy
+    import json
+
+    tmp_path = tmp_path_factory.mktemp("fuzz")
+    data = copy.deepcopy(NETWORK)
+    for place, key, value in changes:
+        target = data
+        for step in place:
+            target = target[step] if isinstance(target, dict) or (isinstance(target, list) and step < len(target)) else None
+            if not isinstance(target, (dict, list)):
+                break
+        if not isinstance(target, dict):
+            continue
+        if value == "<delete>":
+            target.pop(key, None)
+        else:
+            target[key] = value
+    (tmp_path / "net.json").write_text(json.dumps(data))
+    _check(capsys, tmp_path, ["run", "--anatomy", str(tmp_path / "net.json"), "--n-emboli", "5", "--seed", "1", "--quiet", "--rigid",
+                              "--output", str(tmp_path / "x.nc")], ["x.nc", "net.json"])
