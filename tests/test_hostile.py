@@ -752,3 +752,15 @@ def test_an_inlet_with_an_emboli_file_that_names_each_inlet_is_refused(capsys, t
     refused(capsys, ["run", "--anatomy", "willis", "--terminal-radius", "0.3", "--emboli", emboli, "--inlet", "L_A2", "--quiet"],
             "inlet = 'L_A2' and emboli = ", "give one, not both")
     assert embolus.Scenario(anatomy="willis", terminal_radius=0.3, emboli=emboli).inlet == "aorta"
+
+
+def test_a_binary_pressure_trace_of_a_network_inlet_is_named_without_control_characters(capsys, tmp_path):
+    import json
+
+    (tmp_path / "trace.csv").write_bytes(bytes(range(256)) * 40)
+    net = json.loads(NET.replace("RADIUS", "0.5"))
+    net["inlets"]["in"] = {"pressure_trace": "trace.csv"}
+    (tmp_path / "net.json").write_text(json.dumps(net))
+    err = refused(capsys, ["run", "--anatomy", str(tmp_path / "net.json"), "--n-emboli", "2", "--quiet"],
+                  "pressure_trace = ", "column time_s: missing (the header names: '\\x00")
+    assert err[:-1].isprintable() and len(err) < 600, err

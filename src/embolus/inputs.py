@@ -186,8 +186,8 @@ class _Table:
     def require(self, *columns: str) -> None:
         for column in columns:
             if not self.has(column):
-                found = ", ".join(self.frame.columns)
-                self.fail(None, column, f"missing (the header names: {found})")
+                found = ", ".join(c if c.isprintable() else ascii(c) for c in map(str, self.frame.columns))  # no control characters
+                self.fail(None, column, f"missing (the header names: {found[:200]}{'...' if len(found) > 200 else ''})")
 
     def numbers(self, column: str, low: float = 0.0) -> np.ndarray:
         """The column as finite floats >= ``low``."""
