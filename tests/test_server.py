@@ -669,12 +669,16 @@ def test_follow_takes_a_long_file_in_few_calls_and_skips_only_the_bad_line(tmp_p
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="POSIX FIFOs")
-def test_follow_of_a_pipe_or_a_repeated_column_reads_nothing_and_never_hangs(tmp_path):
+def test_follow_of_a_pipe_an_escape_or_a_repeated_column_reads_nothing_and_never_hangs(tmp_path):
     fifo = tmp_path / "doppler.csv"
     os.mkfifo(fifo)
     m, notes = FakeMonitor(), Notices(stream=None)
     with running(Follower(str(fifo), m, notes, poll_s=0.02)):  # its open would wait for a writer for ever
         wait_for(lambda: any("not a regular file" in t for t in texts(notes)))
+    escape = tmp_path / "escape.csv"
+    escape.write_text("time_s,\x1b[2Jsize\n1,5\n")
+    with running(Follower(str(escape), m, notes, poll_s=0.02)):
+        wait_for(lambda: any("'\\x1b[2Jsize'" in t for t in texts(notes)))
     twice = tmp_path / "twice.csv"
     twice.write_text("time_s,diameter_um,diameter_um\n1,5,6\n")
     with running(Follower(str(twice), m, notes, poll_s=0.02)):

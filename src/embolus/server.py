@@ -358,7 +358,8 @@ class Follower(_Feed):
         if twice:
             return f"its header names {', '.join(twice)} twice"
         if len(sizes) != 1:
-            return f"its header must name one of {' or '.join(self.SIZE)} (it names: {', '.join(header)})"
+            names = ", ".join(c if c.isprintable() else ascii(c) for c in header)  # no control characters
+            return f"its header must name one of {' or '.join(self.SIZE)} (it names: {names[:200]})"
         return None
 
     def feed(self):
