@@ -684,3 +684,20 @@ def test_follow_of_a_pipe_an_escape_or_a_repeated_column_reads_nothing_and_never
     with running(Follower(str(twice), m, notes, poll_s=0.02)):
         wait_for(lambda: any("names diameter_um twice" in t for t in texts(notes)))
     assert m.items == []
+
+
+def test_a_detection_naming_an_inlet_is_refused_not_ignored(served, tmp_path):
+    from embolus import Monitor, Scenario
+
+    with Monitor(Scenario(levels=4, root_radius=0.1), journal=str(tmp_path / "j.jsonl"), members=1, seed=1, clock="data") as real:
+        s, _ = served(real)
+        status, _, data = call(s, "POST", "/api/emboli", {"time_s": 3.0, "diameter_um": 80, "inlet": "L_M1"})
+        assert status == 400 and "emboli[0].inlet = 'L_M1': a detection names no inlet" in one_line_error(data)
+        assert real.detections() == []
+    m = FakeMonitor()
+    path = tmp_path / "doppler.csv"
+    path.write_text("time_s,diameter_um,inlet\n1,80,L_M1\n")
+    notes = Notices(stream=None)
+    with running(Follower(str(path), m, notes, poll_s=0.02)):
+        wait_for(lambda: any("its header names inlet" in t for t in texts(notes)))
+    assert m.items == []

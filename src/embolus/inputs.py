@@ -130,6 +130,9 @@ def check_detection(where: str, item) -> Detection:
     if not isinstance(item, dict):
         raise InvalidType(f"{where} = {item!r:.80}: must be an object with time_s, one of diameter_um or radius_mm, "
                           "and an optional id")
+    if item.get("inlet") is not None:  # not ignored as other keys are: it would be taken for where the embolus enters
+        raise InvalidValue(f"{where}.inlet = {item['inlet']!r:.80}: a detection names no inlet; the monitor's inlet "
+                           "option sets where every embolus enters")
     time_s = item.get("time_s")
     if time_s is not None:
         time_s = _item_number(where, "time_s", time_s)

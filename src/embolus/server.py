@@ -357,6 +357,8 @@ class Follower(_Feed):
         twice = sorted({c for c in header if header.count(c) > 1 and c in ("time_s", "id", *self.SIZE)})
         if twice:
             return f"its header names {', '.join(twice)} twice"
+        if "inlet" in header:
+            return "its header names inlet: a detection names no inlet; the monitor's --inlet sets where every embolus enters"
         if len(sizes) != 1:
             names = ", ".join(c if c.isprintable() else ascii(c) for c in header)  # no control characters
             return f"its header must name one of {' or '.join(self.SIZE)} (it names: {names[:200]})"
