@@ -635,3 +635,132 @@ def test_a_read_only_home_still_runs(tmp_path, tmpdir):
         assert p.returncode == 0, p.stderr
         assert "Traceback" not in p.stderr and "no locator" not in p.stderr
         assert all(line.startswith("embolus: ") for line in p.stderr.splitlines()), p.stderr
+
+
+# network files (--anatomy FILE) ---------------------------------------------------------------------------
+
+NET = ('{"inlets": {"in": {}}, "vessels": [{"id": "A", "from": "in", "to": "t", "radius_mm": RADIUS, "length_mm": 5}],'
+       ' "territories": [{"name": "T", "vessel": "A", "tissue_ml": 10, "levels": 3}]}')
+HOSTILE_NETS = [
+    ("[" * 100_000 + "]" * 100_000, ["nested too deeply"]),
+    ('{"a": ' * 50_000 + "1" + "}" * 50_000, ["nested too deeply"]),
+    (NET.replace("RADIUS", "1" + "0" * 400), ["radius_mm = a whole number of 1329 bits", "<= 50"]),
+    (NET.replace("RADIUS", "1" + "0" * 5000), ["not a network file", "4300 digits"]),
+    (NET.replace("RADIUS", "0.5").replace('"in": {}', '"in": {}, "in": {"pressure_mmhg": 90}'), ["'in' repeats"]),
+    (NET.replace("RADIUS", "0.5").replace('"id": "A"', '"id": "A\\u0000\\n"'), ["id = 'A\\x00\\n'", "printable"]),
+    (NET.replace("RADIUS", "0.5").replace('"id": "A"', '"id": "' + "A" * 100_000 + '"'), ["at most 200 printable"]),
+    (NET.replace("RADIUS", "0.5").encode("utf-16"), ["not a text file in UTF-8"]),
+    (NET.replace("RADIUS", "0.5").replace('"comment"', "").replace("{", '{"comment": "' + "x" * (17 << 20) + '", ', 1),
+     ["larger than 16 MiB"]),
+]
+
+
+@pytest.mark.parametrize("text, words", HOSTILE_NETS, ids=["deep-list", "deep-object", "huge-int", "4301-digits",
+                                                           "repeated-key", "control-chars", "1e5-char-id", "utf-16",
+                                                           "17MiB"])
+def test_hostile_network_files_get_one_line(capsys, tmp_path, text, words):
+    path = tmp_path / "net.json"
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    refused(capsys, ["run", "--anatomy", str(path), "--n-emboli", "2", "--quiet"], f"anatomy = '{path}'", *words)
+
+
+def test_a_network_file_with_a_byte_order_mark_runs(capsys, tmp_path):
+    path = tmp_path / "net.json"
+    path.write_bytes(b"\xef\xbb\xbf" + NET.replace("RADIUS", "0.5").encode())
+    assert main(["run", "--anatomy", str(path), "--n-emboli", "2", "--seed", "1", "--quiet"]) == 0, capsys.readouterr().err
+
+
+def test_a_whole_number_too_large_for_a_float_is_refused_naming_it():
+    with pytest.raises(InvalidValue, match=r"pressure = a whole number of 16610 bits: must be a finite number"):
+        embolus.Scenario(pressure=10**5000)
+
+
+# the monitor's journal ---------------------------------------------------------------------------------------
+
+JOURNAL_LINES = [
+    (b"[" * 100_000 + b"]" * 100_000, "line 2 is not a record"),
+    (b'{"records": [{"time_s": 1' + b"0" * 400 + b', "radius_mm": 0.02}]}', "line 2 is not a record"),
+    (b'{"records": [{"clock_s": 1' + b"0" * 400 + b"}]}", "line 2 is not a record"),
+    (b'{"records": [{"clock_s": true}]}', "line 2 is not a record"),
+    (b'{"records": [{"clock_s": 1e300}]}', "record 1, a move of the clock: clock_s = 1e+300: must be a finite number >= 0"),
+    (b'{"records": [{"clock_s": -5}]}', "clock_s = -5"),
+    (b'{"records": [{"time_s": 1, "radius_mm": 0.02, "id": "a"}, {"time_s": 2, "radius_mm": 0.03, "id": "a"}]}',
+     "detection 2.id = 'a' repeats detection 1"),
+]
+
+
+@pytest.mark.parametrize("line, words", JOURNAL_LINES, ids=["deep", "huge-time", "huge-clock", "bool-clock", "clock-1e300",
+                                                            "clock-negative", "repeated-id"])
+def test_a_hand_made_journal_line_is_refused_in_one_line_and_the_file_kept(tmp_path, line, words):
+    from embolus.journal import Journal
+
+    path = tmp_path / "case.jsonl"
+    sc = embolus.Scenario(levels=4, root_radius=0.1)
+    Journal.open(path, sc, seed=1, members=1, clock="data").close()
+    path.write_bytes(path.read_bytes() + line + b"\n")
+    before = path.read_bytes()
+    with pytest.raises(InvalidValue, match="journal = ") as exc:
+        Journal.open(path, sc, seed=1, members=1, clock="data")
+    assert words in str(exc.value) and "\n" not in str(exc.value)
+    assert path.read_bytes() == before
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("seed", "abc", "its header's seed = 'abc': must be a whole number"),
+    ("seed", [1], "its header's seed = [1]"),
+    ("start_epoch_s", "abc", "its header's start_epoch_s = 'abc'"),
+    ("start_epoch_s", None, "its header's start_epoch_s = None"),
+    ("start_epoch_s", -1e300, "its header's start_epoch_s = -1e+300: must be a finite number >= 0"),
+    ("start_epoch_s", 10**400, "start_epoch_s = a whole number of 1329 bits"),
+], ids=["seed-text", "seed-list", "epoch-text", "epoch-null", "epoch-negative", "epoch-huge"])
+def test_a_hand_made_journal_header_is_refused_in_one_line(tmp_path, capsys, key, value, words):
+    import json
+    import socket
+
+    from embolus.journal import Journal
+
+    path = tmp_path / "case.jsonl"
+    args = ["--levels", "4", "--root-radius", "0.1", "--members", "1"]
+    Journal.open(path, embolus.Scenario(levels=4, root_radius=0.1), seed=1, members=1, clock="wall").close()
+    header = json.loads(path.read_text())
+    header[key] = value
+    path.write_text(json.dumps(header) + "\n")
+    before = path.read_bytes()
+    with socket.socket() as free:
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    refused(capsys, ["monitor", "--journal", str(path), *args, "--port", str(port), "--quiet"], f"journal = '{path}'", words)
+    assert path.read_bytes() == before
+
+
+# anatomy options that contradict, wherever they are given --------------------------------------------------
+
+def test_an_anatomy_with_levels_or_a_root_radius_is_refused_in_a_config_and_a_sweep(capsys, tmp_path):
+    config = tmp_path / "case.toml"
+    config.write_text('anatomy = "willis"\nterminal_radius = 0.3\nlevels = 4\n')
+    refused(capsys, ["run", "--config", str(config), "--quiet"], "levels = 4 and anatomy = 'willis'", "give one, not both")
+    out = tmp_path / "sweep.nc"
+    refused(capsys, ["sweep", "--anatomy", "willis", "--terminal-radius", "0.3", "--x", "root_radius=0.3,0.4", "--members", "1",
+                     "--n-emboli", "5", "--seed", "1", "--quiet", "--output", str(out)], "root_radius = 0.3 and anatomy")
+    assert not out.exists()
+    with pytest.raises(InvalidValue, match="levels = 6 and anatomy"):
+        embolus.Scenario(anatomy="willis", levels=6)
+
+
+def test_an_inlet_with_an_emboli_file_that_names_each_inlet_is_refused(capsys, tmp_path):
+    emboli = csv(tmp_path / "emboli.csv", "time_s,radius_mm,inlet\n1,0.05,aorta\n2,0.05,L_M1\n")
+    refused(capsys, ["run", "--anatomy", "willis", "--terminal-radius", "0.3", "--emboli", emboli, "--inlet", "L_A2", "--quiet"],
+            "inlet = 'L_A2' and emboli = ", "give one, not both")
+    assert embolus.Scenario(anatomy="willis", terminal_radius=0.3, emboli=emboli).inlet == "aorta"
+
+
+def test_a_binary_pressure_trace_of_a_network_inlet_is_named_without_control_characters(capsys, tmp_path):
+    import json
+
+    (tmp_path / "trace.csv").write_bytes(bytes(range(256)) * 40)
+    net = json.loads(NET.replace("RADIUS", "0.5"))
+    net["inlets"]["in"] = {"pressure_trace": "trace.csv"}
+    (tmp_path / "net.json").write_text(json.dumps(net))
+    err = refused(capsys, ["run", "--anatomy", str(tmp_path / "net.json"), "--n-emboli", "2", "--quiet"],
+                  "pressure_trace = ", "column time_s: missing (the header names: '\\x00")
+    assert err[:-1].isprintable() and len(err) < 600, err

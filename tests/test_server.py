@@ -406,7 +406,7 @@ def test_an_inlet_column_on_an_anatomy_is_refused_not_lost(tmp_path, capsys):
     m, notes = FakeMonitor(scenario=brain), Notices(stream=None)
     with running(Follower(str(path), m, notes, poll_s=0.02)):
         wait_for(lambda: any("inlet" in t for t in texts(notes)))
-        assert m.items == [] and "column inlet is not taken" in texts(notes)[-1]
+        assert m.items == [] and "its header names inlet: a detection names no inlet" in texts(notes)[-1]
     journal = tmp_path / "j.jsonl"
     argv = ["monitor", "--journal", str(journal), "--anatomy", "willis", "--terminal-radius", "0.15", "--inlet", "L_M1",
             "--replay", str(path), "--port", "1", "--quiet"]
@@ -414,9 +414,11 @@ def test_an_inlet_column_on_an_anatomy_is_refused_not_lost(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "column inlet names 'R_M1'" in err[0] and "inlet = 'L_M1'" in err[0], err
     assert not journal.exists()
-    # without an anatomy the column is ignored, as --emboli ignores it
-    with running(Follower(str(path), FakeMonitor(scenario=Scenario(levels=6)), notes, poll_s=0.02)) as feed:
-        wait_for(lambda: len(feed.monitor.items) == 1)
+    # without an anatomy too: the monitor takes no inlet per detection
+    plain = FakeMonitor(scenario=Scenario(levels=6))
+    with running(Follower(str(path), plain, Notices(stream=None), poll_s=0.02)) as feed:
+        wait_for(lambda: any("inlet" in t for t in texts(feed.notices)))
+        assert plain.items == []
 
 
 def test_replay_gives_every_detection_on_time_and_resumes_without_counting_twice():
@@ -460,6 +462,7 @@ SMALL = ["--levels", "6", "--members", "2", "--seed", "4", "--quiet", "--port", 
     (["--members", "0"], "members"),
     (["--emboli", "REPLAY"], "detections"),
     (["--follow", "."], "is a folder"),
+    (["--follow", "/dev/zero"], "not a regular file"),
     (["--follow", "JOURNAL"], "same file"),
     (["--journal", "."], "is a folder"),
     (["--journal", "no/such/folder/j.jsonl"], "does not exist"),
@@ -618,3 +621,124 @@ def test_the_example_script_posts_a_file_and_a_retry_counts_nothing_twice(served
                              capture_output=True, text=True, timeout=60, check=True).stdout
         assert expected in out
     assert len(m.items) == 200
+
+
+def test_a_whole_number_too_large_for_a_float_is_a_400_naming_it(served, tmp_path):
+    from embolus import Monitor, Scenario
+
+    with Monitor(Scenario(levels=4, root_radius=0.1), journal=str(tmp_path / "j.jsonl"), members=1, seed=1, clock="data") as m:
+        s, _ = served(m)
+        for path, body in (("/api/clock", '{"time_s": 1' + "0" * 400 + "}"),
+                           ("/api/emboli", '{"time_s": 1' + "0" * 400 + ', "diameter_um": 50}')):
+            status, _, data = call(s, "POST", path, body.encode())
+            assert status == 400 and "time_s" in one_line_error(data), (path, data)
+        assert m.now_s() == 0.0 and m.detections() == []
+
+
+def test_a_slow_request_is_dropped_and_the_event_stream_kept(served, monkeypatch):
+    monkeypatch.setattr(server_module, "REQUEST_TIMEOUT_S", 0.5)
+    s, m = served()
+    host, port = s.socket.getsockname()[:2]
+    socks = [socket.create_connection((host, port), timeout=10) for _ in range(5)]
+    idle, slow, short_body, chunked, events = socks
+    slow.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ")
+    short_body.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                       b"Content-Length: 100\r\n\r\n[")
+    chunked.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                    b"Transfer-Encoding: chunked\r\n\r\n1\r\n[\r\n")
+    events.sendall(b"GET /api/events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+    start = time.monotonic()
+    try:
+        for _ in range(8):  # a byte every 0.25 s: the headers never end
+            slow.sendall(b"a")
+            time.sleep(0.25)
+    except OSError:
+        pass
+    assert idle.recv(100) == b"" and slow.recv(100) == b""  # closed, without an answer
+    for sock in (short_body, chunked):
+        reply = recv_reply(sock)
+        assert reply.startswith(b"HTTP/1.1 408") and b"did not arrive within 0.5 s" in reply, reply[-200:]
+    assert time.monotonic() - start < 5
+    events.settimeout(0.5)
+    assert events.recv(65536).startswith(b"HTTP/1.1 200")  # a stream is no slow request
+    time.sleep(1.0)
+    status, _, data = call(s, "GET", "/api/forecast")
+    assert status == 200
+    assert m.calls == 0
+    for sock in socks:
+        sock.close()
+
+
+def test_a_client_that_goes_away_mid_body_is_no_internal_error(served):
+    notices = Notices(stream=None)
+    m = FakeMonitor()
+    s = MonitorServer(m, port=0, notices=notices, poll_s=0.05).start()
+    host, port = s.socket.getsockname()[:2]
+    with socket.create_connection((host, port), timeout=10) as sock:
+        sock.sendall(b"POST /api/emboli HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                     b"Content-Length: 100\r\n\r\n[")
+    time.sleep(0.5)
+    try:
+        assert call(s, "GET", "/api/forecast")[0] == 200
+        assert notices.count == 0 and m.calls == 0, notices.latest()
+    finally:
+        s.stop()
+
+
+def test_follow_takes_a_long_file_in_few_calls_and_skips_only_the_bad_line(tmp_path, monkeypatch):
+    import embolus.monitor
+
+    monkeypatch.setattr(embolus.monitor, "MAX_ITEMS", 100)
+    path = tmp_path / "doppler.csv"
+    path.write_text("time_s,diameter_um\n" + "".join(f"{i},{'-5' if i == 500 else '20'}\n" for i in range(1000)))
+    m, notes = FakeMonitor(), Notices(stream=None)
+    real, calls = m.submit, []
+
+    def at_most_max_items(items):
+        calls.append(len(items) if isinstance(items, list) else 1)
+        if isinstance(items, list) and len(items) > embolus.monitor.MAX_ITEMS:
+            raise InvalidValue(f"emboli: {len(items)} detections in one call")
+        if any(isinstance(it, dict) and it.get("diameter_um", 0) < 0 for it in (items if isinstance(items, list) else [items])):
+            raise InvalidValue("emboli[0].diameter_um = -5: must not be below 0")
+        return real(items)
+
+    m.submit = at_most_max_items
+    with running(Follower(str(path), m, notes, poll_s=0.02)):
+        wait_for(lambda: len(m.items) == 999)
+    assert [t for t in texts(notes) if "skipped" in t] == ["--follow doppler.csv line 502: diameter_um = -5: must not be below 0; skipped"]
+    assert len(calls) < 40, calls  # ten calls of 100, and a few halves around the bad line; not one per line
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="POSIX FIFOs")
+def test_follow_of_a_pipe_an_escape_or_a_repeated_column_reads_nothing_and_never_hangs(tmp_path):
+    fifo = tmp_path / "doppler.csv"
+    os.mkfifo(fifo)
+    m, notes = FakeMonitor(), Notices(stream=None)
+    with running(Follower(str(fifo), m, notes, poll_s=0.02)):  # its open would wait for a writer for ever
+        wait_for(lambda: any("not a regular file" in t for t in texts(notes)))
+    escape = tmp_path / "escape.csv"
+    escape.write_text("time_s,\x1b[2Jsize\n1,5\n")
+    with running(Follower(str(escape), m, notes, poll_s=0.02)):
+        wait_for(lambda: any("'\\x1b[2Jsize'" in t for t in texts(notes)))
+    twice = tmp_path / "twice.csv"
+    twice.write_text("time_s,diameter_um,diameter_um\n1,5,6\n")
+    with running(Follower(str(twice), m, notes, poll_s=0.02)):
+        wait_for(lambda: any("names diameter_um twice" in t for t in texts(notes)))
+    assert m.items == []
+
+
+def test_a_detection_naming_an_inlet_is_refused_not_ignored(served, tmp_path):
+    from embolus import Monitor, Scenario
+
+    with Monitor(Scenario(levels=4, root_radius=0.1), journal=str(tmp_path / "j.jsonl"), members=1, seed=1, clock="data") as real:
+        s, _ = served(real)
+        status, _, data = call(s, "POST", "/api/emboli", {"time_s": 3.0, "diameter_um": 80, "inlet": "L_M1"})
+        assert status == 400 and "emboli[0].inlet = 'L_M1': a detection names no inlet" in one_line_error(data)
+        assert real.detections() == []
+    m = FakeMonitor()
+    path = tmp_path / "doppler.csv"
+    path.write_text("time_s,diameter_um,inlet\n1,80,L_M1\n")
+    notes = Notices(stream=None)
+    with running(Follower(str(path), m, notes, poll_s=0.02)):
+        wait_for(lambda: any("its header names inlet" in t for t in texts(notes)))
+    assert m.items == []

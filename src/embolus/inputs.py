@@ -165,7 +165,10 @@ def check_detection(where: str, item, *, text: bool = False) -> Detection:
                           "and an optional id")
     if text:
         item = _from_text(where, item)
-    else:
+    if item.get("inlet") is not None:  # named apart: it would be taken for where the embolus enters
+        raise InvalidValue(f"{where}.inlet = {item['inlet']!r:.80}: a detection names no inlet; the monitor's inlet "
+                           "option sets where every embolus enters")
+    if not text:
         unknown = [k for k in item if k not in DETECTION_FIELDS]
         if unknown:
             raise InvalidValue(f"{where}.{str(unknown[0])[:40]}: not a field of a detection; give time_s, "
@@ -226,8 +229,8 @@ class _Table:
     def require(self, *columns: str) -> None:
         for column in columns:
             if not self.has(column):
-                found = ", ".join(self.frame.columns)
-                self.fail(None, column, f"missing (the header names: {found})")
+                found = ", ".join(c if c.isprintable() else ascii(c) for c in map(str, self.frame.columns))  # no control characters
+                self.fail(None, column, f"missing (the header names: {found[:200]}{'...' if len(found) > 200 else ''})")
 
     def numbers(self, column: str, low: float = 0.0) -> np.ndarray:
         """The column as finite floats >= ``low``."""

@@ -26,10 +26,10 @@ import numpy as np
 
 from ._version import __version__
 from .fileio import atomic_path, check_writable
-from .inputs import check_detection
+from .inputs import ID_CHARS, ID_MAX, check_detection
 from .scenario import Scenario
 from .simulation import check_seed, new_seed
-from .validation import InvalidType, InvalidValue, check_choice, check_range
+from .validation import InvalidType, InvalidValue, check_choice, check_range, check_real
 
 __all__ = ["CLOCKS", "Journal"]
 
@@ -62,13 +62,19 @@ def _lock(fh, where: str) -> None:
         raise InvalidValue(f"{where}: is in use by another monitor (one journal, one monitor)") from None
 
 
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and abs(x) <= 1e308 and math.isfinite(x)
+
+
 def _is_record(r) -> bool:
     """A detection (its values checked by :func:`_check_values`) or a clock move."""
     if not isinstance(r, dict):
         return False
     if "clock_s" in r:
-        return isinstance(r["clock_s"], (int, float)) and math.isfinite(r["clock_s"])
-    return isinstance(r.get("time_s"), (int, float)) and isinstance(r.get("radius_mm"), (int, float))
+        return _finite(r["clock_s"])
+    ident = r.get("id")
+    return (_finite(r.get("time_s")) and _finite(r.get("radius_mm"))
+            and (ident is None or (isinstance(ident, str) and 0 < len(ident) <= ID_MAX and ID_CHARS.issuperset(ident))))
 
 
 def _check_values(where: str, records) -> None:
@@ -243,7 +249,7 @@ class Journal:
         for i, line in enumerate(lines):
             try:
                 value = json.loads(line)
-            except (ValueError, UnicodeDecodeError):
+            except (ValueError, UnicodeDecodeError, RecursionError):
                 value = None
             ok = isinstance(value, dict) and (
                 (i == 0 and value.get("title") == TITLE) or
@@ -260,6 +266,19 @@ class Journal:
             raise InvalidValue(f"{where}: not a journal of embolus (it has no header line)")
         header = parsed[0]
         records = [r for batch in parsed[1:] for r in batch["records"]]
+        ids = {}
+        for i, r in enumerate(records):  # a hand-edited journal is held to what the monitor accepts
+            if "clock_s" in r:
+                try:
+                    check_range("clock_s", r["clock_s"], "time_s")
+                except InvalidValue as exc:
+                    raise InvalidValue(f"{where}: record {i + 1}, a move of the clock: {exc}") from None
+                continue
+            if r.get("id") is not None:
+                if r["id"] in ids:
+                    raise InvalidValue(f"{where}: detection {i + 1}.id = {r['id']!r} repeats detection {ids[r['id']] + 1}; "
+                                       "the monitor keeps one detection per id (the journal is damaged; it is kept as it is)")
+                ids[r["id"]] = i
         recovered = None
         if cut is not None:
             fh.truncate(good)
@@ -288,6 +307,14 @@ class Journal:
             if value is not None and str(was) != str(value):
                 raise InvalidValue(f"{where}: was made with {name} = {was}, not {value}; give the same options, "
                                    "or start another journal")
+        seed = header.get("seed")
+        try:
+            check_seed(int(seed) if isinstance(seed, str) and seed.isdigit() and len(seed) < 100 else seed)
+            check_range("members", header.get("members"))
+            if header.get("clock") == "wall":
+                check_real("start_epoch_s", header.get("start_epoch_s"), 0.0, 1e11, why="s since 1970, when the journal began")
+        except (InvalidValue, InvalidType) as exc:
+            raise InvalidValue(f"{where}: its header's {str(exc)[:200]}; the journal is damaged (it is kept as it is)") from None
 
     def append(self, records: list[dict]) -> None:
         """Append ``records`` as one line; it is written, flushed and fsync'd before this returns.

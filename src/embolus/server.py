@@ -23,6 +23,8 @@ import asyncio
 import collections
 import contextlib
 import csv
+import errno
+import functools
 import hashlib
 import hmac
 import ipaddress
@@ -30,6 +32,7 @@ import json
 import math
 import os
 import socket
+import stat
 import sys
 import threading
 import time
@@ -40,6 +43,9 @@ from .validation import InvalidType, InvalidValue
 
 #: the largest request body accepted, bytes
 MAX_BODY = 1 << 20
+#: the longest a request's headers, or its body, may take to arrive, s (a client that sends them
+#: a byte at a time would hold its connection for ever)
+REQUEST_TIMEOUT_S = 10.0
 #: the dashboard's files, by the names under /static/ that serve them, and their media types
 ASSETS = {
     "dashboard.js": "text/javascript; charset=utf-8",
@@ -291,20 +297,27 @@ class _Feed(threading.Thread):
             self.notices.add(f"{self.name[8:]} stopped: {type(exc).__name__}: {exc}")
 
     def submit(self, labelled: list[tuple[str, dict]], where: str) -> None:
-        """The detections all at once; when that is refused, one by one, so that only the bad ones
-        are skipped, each said in one line: ``where label: why; skipped``."""
+        """The detections in as few calls as the monitor takes; a refused call is split in halves, so
+        that only the bad ones are skipped (in a few calls, not one per detection), each said in one
+        line: ``where label: why; skipped``."""
+        from .monitor import MAX_ITEMS
+
+        for lo in range(0, len(labelled), MAX_ITEMS):
+            self._submit(labelled[lo:lo + MAX_ITEMS], where)
+
+    def _submit(self, labelled: list[tuple[str, dict]], where: str) -> None:
         if not labelled:
             return
         try:
-            self.monitor.submit([item for _, item in labelled])
+            self.monitor.submit([item for _, item in labelled] if len(labelled) > 1 else labelled[0][1])
             return
-        except (InvalidValue, InvalidType, ValueError, TypeError):
-            pass
-        for label, item in labelled:
-            try:
-                self.monitor.submit(item)
-            except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
-                self.notices.add(f"{where} {label}: {_without_item(exc)}; skipped")
+        except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
+            if len(labelled) == 1:
+                self.notices.add(f"{where} {labelled[0][0]}: {_without_item(exc)}; skipped")
+                return
+        half = len(labelled) // 2
+        self._submit(labelled[:half], where)
+        self._submit(labelled[half:], where)
 
 
 class Follower(_Feed):
@@ -398,11 +411,14 @@ class Follower(_Feed):
             The message, when the header names neither or both of ``diameter_um`` and ``radius_mm``.
         """
         sizes = [c for c in self.SIZE if c in header]
+        twice = sorted({c for c in header if header.count(c) > 1 and c in ("time_s", "id", *self.SIZE)})
+        if twice:
+            return f"its header names {', '.join(twice)} twice"
+        if "inlet" in header:
+            return "its header names inlet: a detection names no inlet; the monitor's --inlet sets where every embolus enters"
         if len(sizes) != 1:
-            return f"its header must name one of {' or '.join(self.SIZE)} (it names: {', '.join(header)})"
-        if "inlet" in header and self.monitor.scenario.anatomy is not None:
-            return (f"its column inlet is not taken: the monitor puts every detection in at inlet = "
-                    f"{self.monitor.scenario.inlet!r} (--inlet); drop the column")
+            names = ", ".join(c if c.isprintable() else ascii(c) for c in header)  # no control characters
+            return f"its header must name one of {' or '.join(self.SIZE)} (it names: {names[:200]})"
         return None
 
     def feed(self):
@@ -412,7 +428,7 @@ class Follower(_Feed):
         while not self._halt.is_set():
             if fh is None:
                 try:
-                    fh = open(self.path, "rb")
+                    fh = _open_regular(self.path)
                 except FileNotFoundError:
                     if not waited:
                         self.notices.add(f"--follow {self.name_}: waiting for the file to appear")
@@ -478,6 +494,18 @@ class Follower(_Feed):
             return False
         own = os.fstat(fh.fileno())
         return (st.st_ino, st.st_dev) != (own.st_ino, own.st_dev) or st.st_size < fh.tell()
+
+
+def _open_regular(path: str):
+    """``path`` opened for reading in binary, or OSError when it is no regular file (a FIFO, whose open
+    would wait for a writer, is opened without waiting and refused)."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise OSError(errno.EINVAL, "not a regular file: a folder, a device, a pipe or a socket")
+    if hasattr(os, "set_blocking"):
+        os.set_blocking(fd, True)
+    return os.fdopen(fd, "rb")
 
 
 def _without_item(exc) -> str:
@@ -679,6 +707,7 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
     """
     from starlette.applications import Starlette
     from starlette.exceptions import HTTPException
+    from starlette.requests import ClientDisconnect
     from starlette.responses import HTMLResponse, JSONResponse, Response, StreamingResponse
     from starlette.routing import Route
 
@@ -704,6 +733,8 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
                 response = await endpoint(request)
             except Refused as exc:
                 return error(exc.status, str(exc), {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None)
+            except ClientDisconnect:  # the client went away before its body arrived: no one to answer, no fault of ours
+                return error(400, "the client went away before its body arrived")
             except Exception as exc:  # a fault of ours: one line to the operator, one line to the client
                 notices.add(f"internal error on {request.method} {request.url.path}: {type(exc).__name__}: {exc}")
                 return error(500, f"internal error ({type(exc).__name__}); the detection was not kept unless acknowledged")
@@ -723,10 +754,14 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
         if length is not None and (not length.isdigit() or int(length) > MAX_BODY):
             raise Refused(413 if length.isdigit() else 400, f"the body must be at most {MAX_BODY} bytes")
         body = bytearray()
-        async for chunk in request.stream():
-            body += chunk
-            if len(body) > MAX_BODY:
-                raise Refused(413, f"the body must be at most {MAX_BODY} bytes")
+        try:
+            async with asyncio.timeout(REQUEST_TIMEOUT_S):
+                async for chunk in request.stream():
+                    body += chunk
+                    if len(body) > MAX_BODY:
+                        raise Refused(413, f"the body must be at most {MAX_BODY} bytes")
+        except TimeoutError:
+            raise Refused(408, f"the body did not arrive within {REQUEST_TIMEOUT_S:g} s") from None
         return parse_json(bytes(body))
 
     async def dashboard(request):
@@ -766,7 +801,7 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
         if isinstance(body["time_s"], bool) or not isinstance(body["time_s"], (int, float)):
             raise Refused(400, f"time_s = {json.dumps(body['time_s'])[:80]}: must be a number, s")
         try:
-            await asyncio.to_thread(monitor.set_clock, float(body["time_s"]))
+            await asyncio.to_thread(monitor.set_clock, body["time_s"])
         except (InvalidValue, InvalidType, ValueError, TypeError) as exc:
             raise refused_input(exc) from None
         return JSONResponse({"now_s": monitor.now_s()})
@@ -794,6 +829,51 @@ def create_app(monitor, *, token: str | None = None, notices: Notices | None = N
     app = Starlette(routes=routes, exception_handlers={HTTPException: http_error}, lifespan=lifespan)
     app.state.halt = halt
     return app
+
+
+@functools.cache
+def _protocol():
+    """uvicorn's h11 protocol, with a deadline for the headers of each request on a connection."""
+    from uvicorn.protocols.http.h11_impl import H11Protocol
+
+    class Protocol(H11Protocol):
+        _deadline = None
+
+        def _between_requests(self) -> bool:
+            return self.cycle is None or self.cycle.response_complete
+
+        def _arm(self) -> None:
+            self._disarm()
+            self._deadline = self.loop.call_later(REQUEST_TIMEOUT_S, self._expire)
+
+        def _disarm(self) -> None:
+            if self._deadline is not None:
+                self._deadline.cancel()
+                self._deadline = None
+
+        def _expire(self) -> None:
+            if self._between_requests() and not self.transport.is_closing():
+                self.transport.close()
+
+        def connection_made(self, transport) -> None:
+            super().connection_made(transport)
+            self._arm()
+
+        def data_received(self, data: bytes) -> None:
+            super().data_received(data)
+            if not self._between_requests():
+                self._disarm()
+
+        def on_response_complete(self) -> None:
+            super().on_response_complete()
+            if self._between_requests():
+                self._arm()
+
+        def connection_lost(self, exc) -> None:
+            self._disarm()
+            super().connection_lost(exc)
+
+    return Protocol
 
 
 def listen(host: str, port: int) -> socket.socket:
@@ -892,7 +972,7 @@ class MonitorServer:
         self.halt = threading.Event()
         self.app = create_app(monitor, token=token, notices=self.notices, poll_s=poll_s, halt=self.halt,
                               loopback=is_loopback(self.socket.getsockname()[0]))
-        config = uvicorn.Config(self.app, log_level="warning", access_log=False, timeout_graceful_shutdown=2,
+        config = uvicorn.Config(self.app, http=_protocol(), log_level="warning", access_log=False, timeout_graceful_shutdown=2,
                                 lifespan="on", h11_max_incomplete_event_size=64 * 1024, server_header=False)
         halt = self.halt
 
