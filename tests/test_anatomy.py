@@ -561,3 +561,15 @@ def test_the_forest_carries_its_trees_derived_arrays_as_the_structure_would_give
         for name in ("resistance", "n_terminals_below", "terminals", "max_depth", "max_children"):
             x, y = getattr(f, name), getattr(derived, name)
             assert np.array_equal(x, y) and np.asarray(x).dtype == np.asarray(y).dtype, name
+
+
+def test_figure_8s_measured_case_is_installed_with_the_package():
+    # an installed package has no examples/ folder: panel (c) must not depend on one
+    from pathlib import Path
+
+    from embolus import figures
+
+    package = Path(embolus.__file__).resolve().parent
+    assert figures.MEASURED.is_file() and figures.MEASURED.resolve().is_relative_to(package)
+    examples = Path(__file__).resolve().parents[1] / "examples" / "emboli.csv"
+    assert examples.read_bytes() == figures.MEASURED.read_bytes()

@@ -168,7 +168,7 @@ def make(n: int, out, *, quick: bool = False, seed: int = 2013, angles: str = "u
 BRAIN_FULL = (100, None)
 BRAIN_QUICK = (4, 0.05)
 #: the example measured case of panel (c), and the large bubble of panel (b)
-MEASURED = Path(__file__).resolve().parents[2] / "examples" / "emboli.csv"
+MEASURED = Path(__file__).resolve().parent / "data" / "emboli.csv"  # examples/emboli.csv, installed with the package
 BIG_BUBBLE_MM = 1.6
 COMMUNICATING = ("ACoA", "L_PCoA", "R_PCoA")
 
@@ -184,7 +184,7 @@ def brain_spec(quick: bool) -> dict:
         "members": members,
         "variants": [(v, base.replace(variant=v)) for v in VARIANTS],
         "lodge": [(v, base.replace(variant=v, deformable=False, t_max=300.0, inlet="L_M1")) for v in ("complete", "no-acoa")],
-        "measured": base.replace(emboli=str(MEASURED), inlet="L_M1") if MEASURED.is_file() else None,
+        "measured": base.replace(emboli=str(MEASURED), inlet="L_M1"),
     }
 
 
@@ -226,17 +226,16 @@ def _figure8(out: Path, quick: bool, seed: int, workers, client, progress, say):
     }
     coords = {"variant": [v for v, _ in sp["variants"]], "territory": names, "case": [v for v, _ in sp["lodge"]],
               "comm": list(COMMUNICATING), "threshold": [float(k) for k in keys]}
-    if sp["measured"] is not None:
-        check_path("emboli", sp["measured"].emboli)
-        sc = sp["measured"]
-        path = out / "data" / f"{_key('ensemble', sc, members=members, seed=seed)}.nc"
-        say(f"figure 8: ensemble of {members} of the example measured case entering at L_M1")
-        ds = _cached(path, EnsembleResult, lambda p: run_ensemble(sc, members, seed, workers=workers, client=client,
-                                                   output=p, resume=True, progress=progress))
-        x = ds["territory_tissue_ml"].values
-        data["measured_mean"] = (("territory", "threshold"), x.mean(axis=0), {"units": "mL"})
-        data["measured_stderr"] = (("territory", "threshold"), x.std(axis=0, ddof=1) / np.sqrt(x.shape[0])
-                                   if x.shape[0] > 1 else np.zeros(x.shape[1:]), {"units": "mL"})
+    check_path("emboli", sp["measured"].emboli)
+    sc = sp["measured"]
+    path = out / "data" / f"{_key('ensemble', sc, members=members, seed=seed)}.nc"
+    say(f"figure 8: ensemble of {members} of the example measured case entering at L_M1")
+    ds = _cached(path, EnsembleResult, lambda p: run_ensemble(sc, members, seed, workers=workers, client=client,
+                                               output=p, resume=True, progress=progress))
+    x = ds["territory_tissue_ml"].values
+    data["measured_mean"] = (("territory", "threshold"), x.mean(axis=0), {"units": "mL"})
+    data["measured_stderr"] = (("territory", "threshold"), x.std(axis=0, ddof=1) / np.sqrt(x.shape[0])
+                               if x.shape[0] > 1 else np.zeros(x.shape[1:]), {"units": "mL"})
     fig_ds = xr.Dataset(data, coords=coords)
     fig_ds.attrs = provenance(
         "embolus figure 8", seed, caption="The Circle of Willis: tissue at risk per territory, collateral flow, a measured case",
