@@ -4,6 +4,7 @@
     python benchmarks/bench_anatomy.py --terminal-radius 0.05 --members 0
     python benchmarks/bench_anatomy.py --members 100 --workers 16   # the 100-member ensemble through Dask
     python benchmarks/bench_anatomy.py --network-scaling            # cost against the number of network vessels
+    python benchmarks/bench_anatomy.py --first-touch                # this VM's first touch of memory measured apart
 
 Each case runs in a fresh process pinned to one core, so its peak memory (VmHWM) is its own. The
 timings split the run into building the forest of trees (``tree_for``), setting up the run
@@ -59,6 +60,34 @@ def one(terminal: float | None, n_emboli: int, seed: int, variant: str) -> dict:
             "tissue_ml_600": r.summary["tissue_ml_over_threshold"][f"{600:g}"]}
 
 
+def first_touch(spec: dict) -> dict:
+    """The run of :func:`one` on memory touched just before, and again after a pause.
+
+    This machine (a Firecracker VM) hands memory that has been free for a couple of seconds back
+    to its host, and touching it again is slow (BENCHMARKS.md, "Building the tree"): the child
+    times touching as much memory as the run's peak (2.9 GiB) alone, runs at once on that memory,
+    then once more after 5 s.
+    """
+    import numpy as np
+
+    from embolus import simulation
+
+    t = time.perf_counter()
+    touched = np.ones(int(2.9 * 2**30) // 8)
+    out = {"touch_s": time.perf_counter() - t}
+    del touched
+    out["touched"] = one(spec["terminal"], spec["n"], spec["seed"], spec["variant"])
+    simulation._cached_forest.cache_clear()
+    time.sleep(5)
+    out["paused"] = one(spec["terminal"], spec["n"], spec["seed"], spec["variant"])
+    return out
+
+
+def row(r: dict) -> str:
+    return (f"| {r['vessels']:,} | {r['terminals']:,} | {r['build_s']:.2f} | {r['setup_s']:.2f} | {r['run_s']:.2f} | "
+            f"{r['result_s']:.2f} | {r['total_s']:.2f} | {r['peak_mib']:.0f} | {r['solves']} |")
+
+
 def scaling(n_loops: int) -> dict:
     """Network solve cost with ``n_loops`` extra looped vessels (a ladder between the two ICA termini)."""
     pin()
@@ -104,11 +133,17 @@ def main() -> None:
     p.add_argument("--members", type=int, default=0, help="also run an ensemble of this many members (0: none)")
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--network-scaling", action="store_true")
+    p.add_argument("--first-touch", action="store_true", help="touch the run's memory first, then run twice")
     p.add_argument("--child", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.child:
         spec = json.loads(a.child)
-        res = scaling(spec["loops"]) if "loops" in spec else one(spec["terminal"], spec["n"], spec["seed"], spec["variant"])
+        if "loops" in spec:
+            res = scaling(spec["loops"])
+        elif spec.get("touch"):
+            res = first_touch(spec)
+        else:
+            res = one(spec["terminal"], spec["n"], spec["seed"], spec["variant"])
         print(json.dumps(res))
         return
     if a.network_scaling:
@@ -117,11 +152,16 @@ def main() -> None:
             r = child({"loops": loops})
             print(f"| {r['network_vessels']} | {r['solve_us']:.0f} |")
         return
-    r = child({"terminal": a.terminal_radius, "n": a.n_emboli, "seed": a.seed, "variant": a.variant})
+    spec = {"terminal": a.terminal_radius, "n": a.n_emboli, "seed": a.seed, "variant": a.variant, "touch": a.first_touch}
+    r = child(spec)
     print("| vessels | end arterioles | build (s) | set-up (s) | run (s) | result (s) | total (s) | peak (MiB) | network solves |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    print(f"| {r['vessels']:,} | {r['terminals']:,} | {r['build_s']:.2f} | {r['setup_s']:.2f} | {r['run_s']:.2f} | "
-          f"{r['result_s']:.2f} | {r['total_s']:.2f} | {r['peak_mib']:.0f} | {r['solves']} |")
+    if a.first_touch:
+        print(row(r["touched"]) + " on memory touched just before")
+        print(row(r["paused"]) + " again, after a 5 s pause")
+        print(f"\ntouching 2.9 GiB of fresh memory, nothing else: {r['touch_s']:.2f} s")
+    else:
+        print(row(r))
     if a.members:
         import embolus
         from embolus.ensemble import run_ensemble

@@ -775,11 +775,10 @@ def forest(trees: list[Tree], lengths_mm) -> Tree:
             child_start[to] = t.child_start[lo:hi] - bounds[i, d + 1] + off[i, d + 1]
             for out, a in ((radius, t.radius), (length, t.length), (resistance, t.resistance), (below, t.n_terminals_below)):
                 out[to] = a[lo:hi]
-    roots = slice(1, len(trees) + 1)
-    length[roots] = np.asarray(lengths_mm, dtype=float) * MM
+    length[1:len(trees) + 1] = np.asarray(lengths_mm, dtype=float) * MM
     viscosity = trees[0].viscosity
-    resistance[roots] = poiseuille_resistance(radius[roots], length[roots], viscosity)
-    resistance[0] = poiseuille_resistance(radius[:1], length[:1], viscosity)[0]
+    top = slice(0, len(trees) + 1)  # the virtual root and the territory roots, whose lengths changed
+    resistance[top] = poiseuille_resistance(radius[top], length[top], viscosity)
     below[0] = sum(t.n_terminals for t in trees)
     # depth-first terminals: tree after tree, each in its own depth-first order, moved to their forest places
     terminals = np.concatenate([_moved(t.terminals, bounds[i], off[i]) for i, t in enumerate(trees)]).astype(np.int32)
