@@ -412,6 +412,19 @@ def test_the_local_cluster_has_no_dashboard():
             assert info.value.code == 404
 
 
+def test_files_written_beside_a_cluster_take_no_cluster_lock():
+    # A write interrupted inside a cluster lock left a file whose finaliser printed a traceback at exit.
+    from xarray.backends.locks import get_dask_scheduler
+
+    from embolus.parallel import connect, local_client
+
+    with local_client(1) as client:
+        assert get_dask_scheduler() == "threaded"
+        with connect(client.scheduler.address) as other:
+            assert other.submit(abs, -3).result() == 3
+            assert get_dask_scheduler() == "threaded"
+
+
 def test_a_local_cluster_listens_on_loopback_only_and_leaves_no_scratch(tmp_path, monkeypatch):
     import tempfile
 

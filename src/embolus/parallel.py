@@ -30,7 +30,7 @@ def connect(address: str, timeout: float = 5.0):
     from distributed import Client
 
     try:
-        return Client(address, timeout=timeout)
+        return Client(address, timeout=timeout, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         raise InvalidValue(f"scheduler = {address!r}: cannot reach a Dask scheduler there ({type(exc).__name__}: {exc})") from None
 
@@ -77,7 +77,9 @@ def local_client(workers: int):
                                    silence_logs=logging.CRITICAL)
         finally:
             signal.signal(signal.SIGINT, previous)
-        with cluster, Client(cluster) as client:  # the client closes before the cluster
+        # Not the default client: xarray would then take a cluster lock for every file this process
+        # writes, and a write interrupted inside that lock leaves a file whose finaliser fails at exit.
+        with cluster, Client(cluster, set_as_default=False) as client:  # the client closes before the cluster
             yield client
 
 
@@ -126,7 +128,7 @@ def _run_on(client, fn, tasks, on_result) -> None:
     futures = [client.submit(fn, *task, pure=False) for task in tasks]
     index = {f.key: i for i, f in enumerate(futures)}
     try:
-        for future in as_completed(futures):
+        for future in as_completed(futures, loop=client.loop):
             _stop_if_asked()
             on_result(index[future.key], future.result())
             future.release()
