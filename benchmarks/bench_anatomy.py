@@ -65,7 +65,7 @@ def first_touch(spec: dict) -> dict:
 
     This machine (a Firecracker VM) hands memory that has been free for a couple of seconds back
     to its host, and touching it again is slow (BENCHMARKS.md, "Building the tree"): the child
-    times touching as much memory as the run's peak (2.9 GiB) alone, runs at once on that memory,
+    times touching as much memory as the run's peak (2.4 GiB) alone, runs at once on that memory,
     then once more after 5 s.
     """
     import numpy as np
@@ -73,7 +73,7 @@ def first_touch(spec: dict) -> dict:
     from embolus import simulation
 
     t = time.perf_counter()
-    touched = np.ones(int(2.9 * 2**30) // 8)
+    touched = np.ones(int(2.4 * 2**30) // 8)
     out = {"touch_s": time.perf_counter() - t}
     del touched
     out["touched"] = one(spec["terminal"], spec["n"], spec["seed"], spec["variant"])
@@ -114,9 +114,16 @@ def scaling(n_loops: int) -> dict:
     network.solve(net, g, g_tree, p, 0.0)
     reps = 200
     t0 = time.perf_counter()
-    for _ in range(reps):
+    for i in range(reps):  # the trees' conductances change at every solve of a run
+        g_tree[i % g_tree.shape[0]] *= 1.0 + 1e-9
         network.solve(net, g, g_tree, p, 0.0)
-    return {"network_vessels": net.n_vessels, "solve_us": (time.perf_counter() - t0) / reps * 1e6}
+    t1 = time.perf_counter()
+    first_inner = int(np.flatnonzero(net.outlet < 0)[0])
+    for i in range(reps):  # a network vessel's blockage changes the open vessels: the solve's frame is made anew
+        g[first_inner] *= 1.0 + 1e-9
+        network.solve(net, g, g_tree, p, 0.0)
+    t2 = time.perf_counter()
+    return {"network_vessels": net.n_vessels, "solve_us": (t1 - t0) / reps * 1e6, "new_frame_us": (t2 - t1) / reps * 1e6}
 
 
 def child(args) -> dict:
@@ -147,10 +154,10 @@ def main() -> None:
         print(json.dumps(res))
         return
     if a.network_scaling:
-        print("| network vessels | one dense solve (us) |\n| --- | --- |")
+        print("| network vessels | one solve (us) | one solve after a network vessel changed (us) |\n| --- | --- | --- |")
         for loops in (0, 10, 40, 100, 200):
             r = child({"loops": loops})
-            print(f"| {r['network_vessels']} | {r['solve_us']:.0f} |")
+            print(f"| {r['network_vessels']} | {r['solve_us']:.0f} | {r['new_frame_us']:.0f} |")
         return
     spec = {"terminal": a.terminal_radius, "n": a.n_emboli, "seed": a.seed, "variant": a.variant, "touch": a.first_touch}
     r = child(spec)
@@ -159,7 +166,7 @@ def main() -> None:
     if a.first_touch:
         print(row(r["touched"]) + " on memory touched just before")
         print(row(r["paused"]) + " again, after a 5 s pause")
-        print(f"\ntouching 2.9 GiB of fresh memory, nothing else: {r['touch_s']:.2f} s")
+        print(f"\ntouching 2.4 GiB of fresh memory, nothing else: {r['touch_s']:.2f} s")
     else:
         print(row(r))
     if a.members:

@@ -149,6 +149,7 @@ def test_network_pressures_equal_a_sparse_solve_of_the_whole_network(variant, se
         holds.append(hold)
     p_in = mmhg_to_pa(rng.uniform(60.0, 120.0, len(net.inlets)))
     g = np.where(blocked, 0.0, network.conductances(net))
+    network.solve(net, g, 0.5 * g_tree, 0.9 * p_in, mmhg_to_pa(p_cap))  # the next solve reuses this one's frame
     sol = network.solve(net, g, g_tree, p_in, mmhg_to_pa(p_cap))
     want = _sparse_whole(net, trees, blocked, holds, p_in, mmhg_to_pa(p_cap))
     np.testing.assert_allclose(sol.pressure, want, rtol=1e-9, atol=1e-9 * p_in.max())
@@ -561,6 +562,37 @@ def test_the_forest_carries_its_trees_derived_arrays_as_the_structure_would_give
         for name in ("resistance", "n_terminals_below", "terminals", "max_depth", "max_children"):
             x, y = getattr(f, name), getattr(derived, name)
             assert np.array_equal(x, y) and np.asarray(x).dtype == np.asarray(y).dtype, name
+
+
+@pytest.mark.parametrize("variant", ["complete", "fetal-pca-left"])
+@pytest.mark.parametrize("terminal", [0.4, 0.05, 0.02])
+def test_the_forest_written_level_by_level_equals_the_forest_of_built_trees(variant, terminal):
+    net = network.willis(variant)
+    f = network.network_forest(net, terminal_mm=terminal)
+    want = network.forest(network.territory_trees(net, terminal_mm=terminal), net.length_mm[[t.vessel for t in net.territories]])
+    for name in ("parent", "child_start", "radius", "length", "resistance", "n_terminals_below", "terminals"):
+        x, y = getattr(f, name), getattr(want, name)
+        assert x.dtype == y.dtype and np.array_equal(x, y), name
+    assert (f.max_depth, f.max_children) == (want.max_depth, want.max_children)
+
+
+def test_a_forest_of_symmetric_file_and_asymmetric_territories_equals_its_built_trees(tmp_path):
+    from embolus.treefile import write_tree
+
+    write_tree(symmetric_tree(6, 0.1), tmp_path / "t.csv")
+    data = json.loads(json.dumps(ONE))
+    data["vessels"] += [{"id": "other", "from": "in", "to": "u", "radius_mm": 0.1, "length_mm": 1.0},
+                        {"id": "third", "from": "in", "to": "v", "radius_mm": 0.3, "length_mm": 2.0}]
+    data["territories"] = [{"name": "FILE", "vessel": "root", "tissue_ml": 5.0, "tree": "t.csv"},
+                           {"name": "ASYM", "vessel": "other", "tissue_ml": 7.0,
+                            "asymmetric": {"ratio": 0.7, "terminal_radius_mm": 0.02}},
+                           {"name": "SYM", "vessel": "third", "tissue_ml": 3.0, "levels": 9}]
+    net = network.load(write_net(tmp_path, data))
+    f = network.network_forest(net)
+    want = network.forest(network.territory_trees(net), net.length_mm[[t.vessel for t in net.territories]])
+    for name in ("parent", "child_start", "radius", "length", "resistance", "n_terminals_below", "terminals"):
+        assert np.array_equal(getattr(f, name), getattr(want, name)), name
+    assert f.n_vessels == network.count_vessels(net) == 1 + sum(t.n_vessels for t in network.territory_trees(net))
 
 
 def test_figure_8s_measured_case_is_installed_with_the_package():

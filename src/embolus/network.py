@@ -635,37 +635,38 @@ def narrowest_mm(net: Network, gamma: float = MURRAY_GAMMA, terminal_mm: float |
     return min(r for _, r in _sizes(net, gamma, length_ratio, viscosity, terminal_mm))
 
 
-def _territory_tree(ter: Territory, radius_mm: float, length_mm: float, gamma: float, length_ratio: float,
-                    viscosity: float, terminal_mm: float | None) -> Tree:
+def _tree_key(ter: Territory) -> Territory:
     # territories with the same tree (left and right) share one build: the name and tissue are no part of it
-    return _tree_of(ter._replace(name="", vessel=-1, tissue_ml=0.0), radius_mm, length_mm, gamma, length_ratio, viscosity,
-                    terminal_mm)
+    return ter._replace(name="", vessel=-1, tissue_ml=0.0)
 
 
-@functools.lru_cache(maxsize=16)
-def _tree_of(ter: Territory, radius_mm: float, length_mm: float, gamma: float, length_ratio: float,
-             viscosity: float, terminal_mm: float | None) -> Tree:
+@functools.lru_cache(maxsize=4)
+def _asymmetric(ratio, spread, radius_mm, terminal_mm, length_ratio, viscosity) -> Tree:
+    # generating one costs seconds, and count_vessels builds it before the forest does
+    from .treegen import asymmetric_tree
+
+    return asymmetric_tree(ratio, spread=spread, root_radius_mm=radius_mm, terminal_radius_mm=terminal_mm,
+                           length_ratio=length_ratio, viscosity=viscosity)
+
+
+def _tree_of(ter: Territory, radius_mm: float, gamma: float, length_ratio: float, viscosity: float,
+             terminal_mm: float | None) -> Tree:
     if ter.kind == "file":
         from .treefile import load_cached
 
-        tree = load_cached(ter.path, viscosity)
-    elif ter.kind == "asymmetric":
-        from .treegen import asymmetric_tree
-
-        tree = asymmetric_tree(ter.ratio, spread=ter.spread, root_radius_mm=radius_mm,
-                               terminal_radius_mm=terminal_mm or ter.terminal_radius_mm, length_ratio=length_ratio,
-                               viscosity=viscosity)
-    else:
-        tree = symmetric_tree(_levels(ter, radius_mm, gamma, terminal_mm), radius_mm, gamma, length_ratio, viscosity)
-    return tree
+        return load_cached(ter.path, viscosity)
+    if ter.kind == "asymmetric":
+        return _asymmetric(ter.ratio, ter.spread, radius_mm, terminal_mm or ter.terminal_radius_mm, length_ratio, viscosity)
+    return symmetric_tree(_levels(ter, radius_mm, gamma, terminal_mm), radius_mm, gamma, length_ratio, viscosity)
 
 
 def territory_trees(net: Network, gamma: float = MURRAY_GAMMA, length_ratio: float = LENGTH_RATIO,
                     viscosity: float = BLOOD_VISCOSITY, terminal_mm: float | None = None) -> list[Tree]:
     """Each territory's tree; its root is the outlet vessel (radius and length from the network row).
 
-    A tree file's root must have the outlet vessel's radius and length. Trees are cached, and the
-    left and right territories of the same size share one.
+    A tree file's root must have the outlet vessel's radius and length. The left and right
+    territories of the same size share one tree; generated asymmetric trees are cached. To run the
+    trees, :func:`network_forest` makes their forest without building the symmetric ones.
 
     Parameters
     ----------
@@ -697,17 +698,20 @@ def territory_trees(net: Network, gamma: float = MURRAY_GAMMA, length_ratio: flo
     >>> [t.n_vessels for t in territory_trees(willis(), terminal_mm=0.3)][:2]
     [127, 127]
     """
-    return [_checked_tree(net, ter, gamma, length_ratio, viscosity, terminal_mm) for ter in net.territories]
+    built: dict = {}
+    return [_checked_tree(net, ter, gamma, length_ratio, viscosity, terminal_mm, built) for ter in net.territories]
 
 
-def _checked_tree(net: Network, ter: Territory, gamma, length_ratio, viscosity, terminal_mm) -> Tree:
+def _checked_tree(net: Network, ter: Territory, gamma, length_ratio, viscosity, terminal_mm, built=None) -> Tree:
     """The territory's tree, refused when the engine cannot run it in a forest or a tree file's root
-    does not match its outlet vessel."""
+    does not match its outlet vessel; ``built`` (a dict) shares one build among equal territories."""
     r, length = float(net.radius_mm[ter.vessel]), float(net.length_mm[ter.vessel])
-    tree = _territory_tree(ter, r, length, gamma, length_ratio, viscosity, terminal_mm)
-    if tree.max_depth + 1 > DEEP:  # the forest adds a level; deeper forests would need the O(log n) kernels
-        raise InvalidValue(f"anatomy = {net.source!r}: territory {ter.name!r} has a tree {tree.max_depth + 1} levels deep; "
-                           f"territory trees may be at most {DEEP} levels deep")
+    key = (_tree_key(ter), r)
+    built = {} if built is None else built
+    if key not in built:
+        built[key] = _tree_of(ter, r, gamma, length_ratio, viscosity, terminal_mm)
+    tree = built[key]
+    _check_depth(net, ter, tree.max_depth + 1)
     if ter.kind == "file":
         want = np.array([r, length]) * MM
         have = np.array([tree.radius[0], tree.length[0]])
@@ -716,6 +720,12 @@ def _checked_tree(net: Network, ter: Territory, gamma, length_ratio, viscosity, 
                                f"{have[0] / MM:g} mm and length {have[1] / MM:g} mm; its vessel "
                                f"{net.vessel_ids[ter.vessel]!r} has {r:g} and {length:g} mm: make them agree")
     return tree
+
+
+def _check_depth(net: Network, ter: Territory, levels: int) -> None:
+    if levels > DEEP:  # the forest adds a level; deeper forests would need the O(log n) kernels
+        raise InvalidValue(f"anatomy = {net.source!r}: territory {ter.name!r} has a tree {levels} levels deep; "
+                           f"territory trees may be at most {DEEP} levels deep")
 
 
 def forest(trees: list[Tree], lengths_mm) -> Tree:
@@ -748,41 +758,156 @@ def forest(trees: list[Tree], lengths_mm) -> Tree:
     >>> f.n_vessels, f.n_terminals, f.children(0).tolist()
     (11, 6, [1, 2])
     """
-    n = 1 + sum(t.n_vessels for t in trees)
+    return _forest([_Built(t) for t in trees], lengths_mm)
+
+
+def network_forest(net: Network, gamma: float = MURRAY_GAMMA, length_ratio: float = LENGTH_RATIO,
+                   viscosity: float = BLOOD_VISCOSITY, terminal_mm: float | None = None) -> Tree:
+    """The :func:`forest` of ``net``'s territory trees, as :func:`territory_trees` grows them.
+
+    Symmetric territory trees are written into the forest level by level, never built on their
+    own, so the forest is the only copy of their vessels in memory.
+
+    Parameters
+    ----------
+    net : Network
+        The network whose territories make the forest.
+    gamma : float
+        Murray's exponent of the grown trees (the paper's 3).
+    length_ratio : float
+        Length-to-radius ratio of the grown trees' vessels (the paper's lambda = 10).
+    viscosity : float
+        Blood viscosity, Pa s.
+    terminal_mm : float or None
+        A terminal radius for every grown tree, mm (None: each territory's own).
+
+    Returns
+    -------
+    embolus.tree.Tree
+        The forest, equal array for array to ``forest(territory_trees(net, ...), lengths)``.
+
+    Raises
+    ------
+    InvalidValue
+        As :func:`territory_trees` and :func:`forest`.
+
+    Examples
+    --------
+    >>> f = network_forest(willis(), terminal_mm=0.3)
+    >>> f.n_vessels == count_vessels(willis(), terminal_mm=0.3), f.children(0).tolist()
+    (True, [1, 2, 3, 4, 5, 6])
+    """
+    parts, built = [], {}
+    for ter in net.territories:
+        r = float(net.radius_mm[ter.vessel])
+        if ter.kind == "symmetric":
+            levels = _levels(ter, r, gamma, terminal_mm)
+            _check_depth(net, ter, levels)
+            parts.append(_Levels.grown(levels, r, gamma, length_ratio, viscosity))
+        else:
+            parts.append(_Built(_checked_tree(net, ter, gamma, length_ratio, viscosity, terminal_mm, built)))
+    return _forest(parts, net.length_mm[[t.vessel for t in net.territories]])
+
+
+class _Built(NamedTuple):
+    """A built tree as a part of a forest: its (depth) blocks are slices of its arrays."""
+
+    tree: Tree
+
+    n_vessels = property(lambda self: self.tree.n_vessels)
+    n_terminals = property(lambda self: self.tree.n_terminals)
+    max_depth = property(lambda self: self.tree.max_depth)
+    max_children = property(lambda self: self.tree.max_children)
+    viscosity = property(lambda self: self.tree.viscosity)
+    root_radius = property(lambda self: float(self.tree.radius[0]))
+
+    def bounds(self, count: int) -> np.ndarray:
+        return _depth_bounds(self.tree, count)
+
+    def block(self, d: int, bounds: np.ndarray):
+        """Depth ``d``: parents and first children counted from the starts of depths d - 1 and
+        d + 1, then radius, length, resistance and terminals below (arrays, or one value for all)."""
+        t, lo, hi = self.tree, bounds[d], bounds[d + 1]
+        return (t.parent[lo:hi] - bounds[d - 1] if d else 0, t.child_start[lo:hi] - bounds[d + 1], t.radius[lo:hi],
+                t.length[lo:hi], t.resistance[lo:hi], t.n_terminals_below[lo:hi])
+
+    def forest_terminals(self, bounds: np.ndarray, off: np.ndarray) -> np.ndarray:
+        return _moved(self.tree.terminals, bounds, off)
+
+
+class _Levels(NamedTuple):
+    """The paper's symmetric tree level by level (``embolus.tree.symmetric_tree`` vessel by vessel):
+    the 2^d vessels of level d share their radius, length and resistance."""
+
+    radius: np.ndarray
+    length: np.ndarray
+    resistance: np.ndarray
+    viscosity: float
+
+    @classmethod
+    def grown(cls, levels: int, root_radius_mm: float, gamma: float, length_ratio: float, viscosity: float) -> "_Levels":
+        # the values of symmetric_tree, computed the same way so that they agree to the bit
+        radius = root_radius_mm * MM * 2.0 ** (-np.arange(levels) / gamma)
+        length = length_ratio * radius
+        return cls(radius, length, poiseuille_resistance(radius, length, viscosity), viscosity)
+
+    n_vessels = property(lambda self: 2 ** self.radius.shape[0] - 1)
+    n_terminals = property(lambda self: 2 ** (self.radius.shape[0] - 1))
+    max_depth = property(lambda self: self.radius.shape[0] - 1)
+    max_children = property(lambda self: 2 if self.radius.shape[0] > 1 else 1)
+    root_radius = property(lambda self: float(self.radius[0]))
+
+    def bounds(self, count: int) -> np.ndarray:
+        return np.minimum(2 ** np.arange(count, dtype=np.int64) - 1, self.n_vessels)
+
+    def block(self, d: int, bounds: np.ndarray):
+        k = np.arange(bounds[d + 1] - bounds[d], dtype=np.int32)  # place within the level
+        last = d == self.max_depth
+        return (k >> 1, 0 if last else 2 * k, self.radius[d], self.length[d], self.resistance[d],
+                2 ** (self.max_depth - d))
+
+    def forest_terminals(self, bounds: np.ndarray, off: np.ndarray) -> np.ndarray:
+        return np.arange(self.n_terminals, dtype=np.int64) + off[self.max_depth]
+
+
+def _forest(parts: list, lengths_mm) -> Tree:
+    """:func:`forest` of parts (:class:`_Built` or :class:`_Levels`)."""
+    n = 1 + sum(t.n_vessels for t in parts)
     check_memory(n, "the forest of territory trees")
-    # breadth-first over the forest: depth by depth, tree by tree. Each tree is breadth-first already, so
-    # every (depth, tree) block is a contiguous run of that tree's vessels, copied as slices; parents and
-    # children move with their blocks, and so do the trees' derived arrays (resistances, terminals below).
-    deepest = max(t.max_depth for t in trees)
-    bounds = np.array([_depth_bounds(t, deepest + 3) for t in trees])  # (tree, depth + 1)
+    # breadth-first over the forest: depth by depth, tree by tree. Each tree is breadth-first, so every
+    # (depth, tree) block is a contiguous run of that tree's vessels; parents and children move with their
+    # blocks, and so do the trees' derived arrays (resistances, terminals below).
+    deepest = max(t.max_depth for t in parts)
+    bounds = np.array([t.bounds(deepest + 3) for t in parts])  # (tree, depth + 1)
     sizes_td = np.diff(bounds, axis=1)[:, : deepest + 2]  # vessels of each tree at each depth (one empty depth past the end)
-    off = 1 + np.concatenate(([0], np.cumsum(sizes_td.T.ravel())[:-1])).reshape(deepest + 2, len(trees)).T  # (tree, depth)
+    off = 1 + np.concatenate(([0], np.cumsum(sizes_td.T.ravel())[:-1])).reshape(deepest + 2, len(parts)).T  # (tree, depth)
     parent = np.empty(n, dtype=np.int32)
     child_start = np.empty(n + 1, dtype=np.int32)
     radius, length, resistance = np.empty(n), np.empty(n), np.empty(n)
     below = np.empty(n, dtype=np.int32)
     parent[0], child_start[0], child_start[n] = -1, 1, n
-    radius[0] = max(float(t.radius[0]) for t in trees)
+    radius[0] = max(t.root_radius for t in parts)
     length[0] = radius[0]
     for d in range(deepest + 1):
-        for i, t in enumerate(trees):
+        for i, t in enumerate(parts):
             lo, hi = bounds[i, d], bounds[i, d + 1]
             if hi == lo:
                 continue
             o = off[i, d]
             to = slice(o, o + hi - lo)
-            parent[to] = 0 if d == 0 else t.parent[lo:hi] - bounds[i, d - 1] + off[i, d - 1]
-            child_start[to] = t.child_start[lo:hi] - bounds[i, d + 1] + off[i, d + 1]
-            for out, a in ((radius, t.radius), (length, t.length), (resistance, t.resistance), (below, t.n_terminals_below)):
-                out[to] = a[lo:hi]
-    length[1:len(trees) + 1] = np.asarray(lengths_mm, dtype=float) * MM
-    viscosity = trees[0].viscosity
-    top = slice(0, len(trees) + 1)  # the virtual root and the territory roots, whose lengths changed
+            up, down, *values = t.block(d, bounds[i])
+            parent[to] = up + off[i, d - 1] if d else 0
+            child_start[to] = down + off[i, d + 1]
+            for out, a in zip((radius, length, resistance, below), values):
+                out[to] = a
+    length[1:len(parts) + 1] = np.asarray(lengths_mm, dtype=float) * MM
+    viscosity = parts[0].viscosity
+    top = slice(0, len(parts) + 1)  # the virtual root and the territory roots, whose lengths changed
     resistance[top] = poiseuille_resistance(radius[top], length[top], viscosity)
-    below[0] = sum(t.n_terminals for t in trees)
+    below[0] = sum(t.n_terminals for t in parts)
     # depth-first terminals: tree after tree, each in its own depth-first order, moved to their forest places
-    terminals = np.concatenate([_moved(t.terminals, bounds[i], off[i]) for i, t in enumerate(trees)]).astype(np.int32)
-    derived = (resistance, below, terminals, deepest + 1, max(len(trees), *(t.max_children for t in trees)))
+    terminals = np.concatenate([t.forest_terminals(bounds[i], off[i]) for i, t in enumerate(parts)]).astype(np.int32)
+    derived = (resistance, below, terminals, deepest + 1, max(len(parts), *(t.max_children for t in parts)))
     return Tree(parent, child_start, radius, length, viscosity, derived=derived)
 
 
@@ -918,49 +1043,80 @@ def solve(net: Network, g_vessel: np.ndarray, g_tree: np.ndarray, p_inlet: np.nd
     >>> bool(abs(s.flow[net.vessel_ids.index("ACoA")]) < 1e-15)
     True
     """
+    f = _frame(net, np.where(net.outlet < 0, g_vessel, 0.0))
+    p_inlet = np.asarray(p_inlet, dtype=float)
+    x = np.zeros(len(net.nodes))
+    x[net.inlets] = p_inlet - p_cap
+    z = np.zeros(len(net.territories))
+    if f.unknown.shape[0]:
+        A = f.lap_uu.copy()
+        A[f.diag] += np.bincount(net.tree_node, weights=g_tree, minlength=x.shape[0])[f.unknown]
+        sol = np.linalg.solve(A, np.column_stack((f.lap_ui @ x[net.inlets], f.e)))
+        x[f.unknown] = sol[:, 0]
+        z[f.have] = sol[f.z_row, f.z_col]
+    p = x + p_cap
+    p[~f.reach] = p_cap
+    p[net.inlets] = p_inlet  # exactly as given
+    flow = f.g * (p[net.frm] - p[net.to])
+    flow[f.outlets] = 0.0
+    flow[f.roots] = g_tree * (p[net.tree_node] - p_cap)
+    return Solution(p, flow, z)
+
+
+class _Frame(NamedTuple):
+    """What a solve needs that depends on the open network vessels alone, not on the trees or the inlets."""
+
+    g: np.ndarray  # each vessel's conductance, 0 for an outlet
+    reach: np.ndarray  # the nodes that feel an inlet through open vessels
+    unknown: np.ndarray  # those whose pressure is solved for
+    lap_uu: np.ndarray  # the Laplacian of the network vessels among them
+    lap_ui: np.ndarray  # minus its columns of the inlets
+    diag: tuple  # the diagonal of lap_uu, where the trees drain
+    e: np.ndarray  # unit columns, one per node that roots a tree: their solutions give z
+    have: np.ndarray  # the territories whose root node is solved for
+    z_row: np.ndarray
+    z_col: np.ndarray
+    outlets: np.ndarray
+    roots: list
+
+
+def _frame(net: Network, g: np.ndarray) -> _Frame:
+    # a run changes the trees' conductances at every solve, the open network vessels seldom
+    return _frame_of(net, g.tobytes())
+
+
+@functools.lru_cache(maxsize=64)
+def _frame_of(net: Network, g_bytes: bytes) -> _Frame:
+    g = np.frombuffer(g_bytes)
     n = len(net.nodes)
-    outlet = net.outlet
-    inner = np.flatnonzero(outlet < 0)
+    inner = np.flatnonzero(net.outlet < 0)
     fixed = np.zeros(n, dtype=bool)
     fixed[net.inlets] = True
-    x_fixed = np.zeros(n)
-    x_fixed[net.inlets] = np.asarray(p_inlet, dtype=float) - p_cap
-    tree_node = net.tree_node
-    g = np.where(outlet < 0, g_vessel, 0.0)
-    ground = np.bincount(tree_node, weights=g_tree, minlength=n)
     a, b = net.frm[inner], net.to[inner]
-    open_ = g[inner] > 0.0
-    reach = _reachable(n, a[open_], b[open_], net.inlets)  # the nodes that feel an inlet through open vessels
+    gi = g[inner]
+    open_ = gi > 0.0
+    reach = _reachable(n, a[open_], b[open_], net.inlets)
     unknown = np.flatnonzero(reach & ~fixed)
-    x = x_fixed.copy()
-    z = np.zeros(len(net.territories))
-    if unknown.shape[0]:
-        gi = g[inner]
-        lap = np.zeros((n, n))
-        np.add.at(lap, (a, a), gi)
-        np.add.at(lap, (b, b), gi)
-        np.add.at(lap, (a, b), -gi)
-        np.add.at(lap, (b, a), -gi)
-        A = lap[np.ix_(unknown, unknown)]
-        A[np.diag_indices_from(A)] += ground[unknown]
-        rhs = -lap[np.ix_(unknown, net.inlets)] @ x_fixed[net.inlets]
-        pos = np.full(n, -1, dtype=np.int64)
-        pos[unknown] = np.arange(unknown.shape[0])
-        t_pos = pos[tree_node]
-        cols = np.unique(t_pos[t_pos >= 0])
-        e = np.zeros((unknown.shape[0], cols.shape[0]))
-        e[cols, np.arange(cols.shape[0])] = 1.0
-        sol = np.linalg.solve(A, np.column_stack((rhs, e)))
-        x[unknown] = sol[:, 0]
-        have = t_pos >= 0
-        z[have] = sol[t_pos[have], 1 + np.searchsorted(cols, t_pos[have])]
-    p = x + p_cap
-    p[~reach] = p_cap
-    p[net.inlets] = p_inlet  # exactly as given
-    flow = np.where(outlet < 0, g * (p[net.frm] - p[net.to]), 0.0)
-    flow[outlet >= 0] = 0.0
-    flow[[t.vessel for t in net.territories]] = g_tree * (p[tree_node] - p_cap)
-    return Solution(p, flow, z)
+    lap = np.zeros((n, n))
+    np.add.at(lap, (a, a), gi)
+    np.add.at(lap, (b, b), gi)
+    np.add.at(lap, (a, b), -gi)
+    np.add.at(lap, (b, a), -gi)
+    lap_uu = lap[np.ix_(unknown, unknown)]
+    pos = np.full(n, -1, dtype=np.int64)
+    pos[unknown] = np.arange(unknown.shape[0])
+    t_pos = pos[net.tree_node]
+    cols = np.unique(t_pos[t_pos >= 0])
+    e = np.zeros((unknown.shape[0], cols.shape[0]))
+    e[cols, np.arange(cols.shape[0])] = 1.0
+    have = t_pos >= 0
+    frame = _Frame(g.copy(), reach, unknown, lap_uu, -lap[np.ix_(unknown, net.inlets)], np.diag_indices_from(lap_uu), e,
+                   have, t_pos[have], 1 + np.searchsorted(cols, t_pos[have]), np.flatnonzero(net.outlet >= 0),
+                   [t.vessel for t in net.territories])
+    for a in frame:
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+    return frame
 
 
 def inlet_pressures(net: Network, scenario, n_steps: int, start: int = 0) -> np.ndarray:
@@ -1007,4 +1163,4 @@ def inlet_pressures(net: Network, scenario, n_steps: int, start: int = 0) -> np.
 
 
 __all__ = ["Network", "Solution", "Territory", "conductances", "count_vessels", "forest", "inlet_pressures", "load",
-           "narrowest_mm", "parse", "solve", "symmetric_levels", "territory_of_vessel", "territory_trees", "willis"]
+           "narrowest_mm", "network_forest", "parse", "solve", "symmetric_levels", "territory_of_vessel", "territory_trees", "willis"]

@@ -43,9 +43,7 @@ def _cached_tree(levels, root_radius, gamma, length_ratio, viscosity) -> Tree:
 def _cached_forest(anatomy, variant, gamma, length_ratio, viscosity, terminal) -> Tree:
     from . import network
 
-    net = network.load(anatomy, variant)
-    trees = network.territory_trees(net, gamma, length_ratio, viscosity, terminal)
-    return network.forest(trees, net.length_mm[[t.vessel for t in net.territories]])
+    return network.network_forest(network.load(anatomy, variant), gamma, length_ratio, viscosity, terminal)
 
 
 def tree_for(scenario: Scenario) -> Tree:
