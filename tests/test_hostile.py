@@ -748,6 +748,22 @@ def test_a_hand_made_journal_header_is_refused_in_one_line(tmp_path, capsys, key
 
 # anatomy options that contradict, wherever they are given --------------------------------------------------
 
+@pytest.mark.parametrize("field, value", [("levels", 4), ("root_radius", 0.3), ("gamma", 2.5), ("length_ratio", 5.0)])
+def test_a_tree_file_with_the_symmetric_trees_geometry_is_refused_in_a_config_a_sweep_and_the_api(capsys, tmp_path, field, value):
+    tree = os.path.abspath("examples/tree.csv")
+    config = tmp_path / "case.toml"
+    config.write_text(f'tree = "{tree}"\n{field} = {value}\n')
+    refused(capsys, ["run", "--config", str(config), "--quiet"], f"{field} = {value} and tree = '{tree}'",
+            "the tree file gives the geometry; give one, not both")
+    out = tmp_path / "sweep.nc"
+    refused(capsys, ["sweep", "--tree", tree, "--x", f"{field}={value},{2 * value}", "--members", "1", "--n-emboli", "5",
+                     "--seed", "1", "--quiet", "--output", str(out)], f"{field} = {value} and tree")
+    assert not out.exists()
+    with pytest.raises(InvalidValue, match=f"{field} = {value} and tree"):
+        embolus.Scenario(tree=tree, **{field: value})
+    assert embolus.Scenario(tree=tree).replace(n_emboli=3).tree == tree  # the defaults go with a tree file
+
+
 def test_an_anatomy_with_levels_or_a_root_radius_is_refused_in_a_config_and_a_sweep(capsys, tmp_path):
     config = tmp_path / "case.toml"
     config.write_text('anatomy = "willis"\nterminal_radius = 0.3\nlevels = 4\n')

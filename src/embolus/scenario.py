@@ -25,6 +25,12 @@ MAX_STEPS = 10**8
 MIN_CAP_SHARE = 1e-3
 
 
+#: the fields that grow the paper's symmetric tree, and their defaults: a tree file or an anatomy
+#: gives its own geometry (an anatomy still grows its trees with gamma and length_ratio)
+_GROWN_TREE_FIELDS = (("levels", TREE_LEVELS), ("root_radius", ROOT_RADIUS_MM), ("gamma", MURRAY_GAMMA),
+                     ("length_ratio", LENGTH_RATIO))
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Every parameter of a run (MODEL.md), with the paper's defaults, in the paper's units.
@@ -318,6 +324,10 @@ class Scenario:
             return
         if not isinstance(self.tree, (str, os.PathLike)):
             raise InvalidType(f"tree = {self.tree!r}: must be the path of a tree file")
+        for name, default in _GROWN_TREE_FIELDS:
+            if getattr(self, name) != default:
+                raise InvalidValue(f"{name} = {getattr(self, name)!r} and tree = {os.fspath(self.tree)!r}: the tree file "
+                                   "gives the geometry; give one, not both")
         set_(self, "tree", os.fspath(self.tree))
         from .treefile import load_cached
 
@@ -342,7 +352,7 @@ class Scenario:
 
         if self.tree is not None:
             raise InvalidValue(f"tree = {self.tree!r} and anatomy = {self.anatomy!r}: give one, not both")
-        for name, default in (("levels", TREE_LEVELS), ("root_radius", ROOT_RADIUS_MM)):
+        for name, default in _GROWN_TREE_FIELDS[:2]:
             if getattr(self, name) != default:
                 raise InvalidValue(f"{name} = {getattr(self, name)!r} and anatomy = {self.anatomy!r}: the anatomy builds its own "
                                    f"trees; give one, not both (terminal_radius sets the size of its trees)")
