@@ -63,7 +63,10 @@ def test_symmetric_tree_saved_and_loaded_gives_bit_identical_runs(tmp_path):
     base = embolus.Scenario(levels=8, root_radius=0.1, n_emboli=60, r_max=0.15, solubility=4.0)
     path = tmp_path / "sym.csv"
     write_tree(symmetric_tree(8, 0.1), path)
-    from_file = base.replace(tree=str(path), levels=3)  # levels is unused with a tree file
+    from_file = base.replace(tree=str(path))  # the symmetric tree's fields go back to their defaults, unused
+    assert (from_file.levels, from_file.root_radius) == (embolus.Scenario().levels, embolus.Scenario().root_radius)
+    with pytest.raises(ValueError, match="levels = 3 and tree"):
+        base.replace(tree=str(path), levels=3)
     for seed in (1, 2):
         a, b = embolus.simulate(base, seed=seed), embolus.simulate(from_file, seed=seed)
         assert_same(a, b)
@@ -263,6 +266,28 @@ def test_asymmetric_generator_keeps_murrays_law():
     assert np.all(tree.radius[tree.terminals] <= 0.02 * MM * (1 + 1e-9))
     assert np.allclose(tree.length, 10 * tree.radius, rtol=1e-15)
     assert tree.max_depth > np.log2(tree.n_terminals)  # asymmetric: deeper than a balanced tree
+
+
+@pytest.mark.parametrize("ratio, spread, seed", [(1.0, 0.0, 0), (0.8, 0.0, 0), (0.5, 0.0, 0), (0.6, 0.3, 1), (0.9, 0.5, 2)])
+def test_an_asymmetric_tree_has_at_least_the_terminals_murrays_law_allows(ratio, spread, seed):
+    # r^3 is conserved at every split and no terminal is wider than r_t: at least (r_0 / r_t)^3 terminals
+    r0, rt = 0.3, 0.011
+    tree = asymmetric_tree(ratio, spread=spread, root_radius_mm=r0, terminal_radius_mm=rt, seed=seed)
+    assert np.sum(tree.radius[tree.terminals] ** 3) == pytest.approx((r0 * MM) ** 3, rel=1e-9)
+    assert tree.n_terminals >= (r0 / rt) ** 3 * (1 - 1e-9)
+
+
+def test_an_asymmetric_tree_beyond_the_memory_is_refused_before_it_is_grown(monkeypatch):
+    import embolus.tree
+
+    with pytest.raises(InvalidValue, match=r"at least 2 \(r_0 / r_t\)\^3 - 1 = 1.6e\+10 vessels; at most 2\^31 - 2 fit"):
+        asymmetric_tree(0.8, root_radius_mm=1.0, terminal_radius_mm=0.0005)
+    monkeypatch.setattr(embolus.tree, "available_memory", lambda: 2**20)
+    grown = []
+    monkeypatch.setattr(np, "column_stack", lambda *a, **k: grown.append(1))  # each level grown would call it
+    with pytest.raises(InvalidValue, match="the asymmetric tree has 249997 vessels and needs about"):
+        asymmetric_tree(0.8, root_radius_mm=0.5, terminal_radius_mm=0.01)  # at least 2 (50)^3 - 1 vessels
+    assert grown == []
 
 
 def test_asymmetric_generator_with_ratio_one_is_the_symmetric_tree():

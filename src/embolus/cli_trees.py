@@ -94,6 +94,9 @@ def load_run(run_path, tree_path=None):
         params["tree"] = tree_path
     elif recorded is not None:
         params["tree"] = recorded_tree(run_path, recorded)
+    if params.get("tree") is not None:  # the file gives the geometry, whatever symmetric tree the run recorded
+        for name in ("levels", "root_radius", "gamma", "length_ratio", "anatomy", "variant", "terminal_radius", "inlet"):
+            params.pop(name, None)
     try:
         scenario = Scenario.from_dict(params)
     except (ValueError, TypeError) as exc:

@@ -623,6 +623,13 @@ def _refuse_both(changes: dict, key: str, others) -> None:
 
 def _expand(changes: dict) -> dict:
     changes = dict(changes)
+    # a tree file or an anatomy gives the geometry: the symmetric tree's fields not given go back to their defaults
+    if changes.get("tree") is not None:
+        for name, default in _GROWN_TREE_FIELDS:
+            changes.setdefault(name, default)
+    if changes.get("anatomy") is not None:
+        for name, default in _GROWN_TREE_FIELDS[:2]:
+            changes.setdefault(name, default)
     if changes.get("emboli") is not None:
         _refuse_both(changes, "emboli", ("sizes", "r_mean"))
         if "n_emboli" in changes:  # allowed only as the file's own count (a saved scenario read back)

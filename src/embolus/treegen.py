@@ -93,6 +93,13 @@ def asymmetric_tree(
         raise InvalidValue(f"ratio = {ratio:g}, spread = {spread:g}: the larger child keeps {shrink:.12g} of its parent's radius, "
                            f"so the tree would be about {depth:.3g} levels deep; at most {MAX_DEPTH} are allowed "
                            f"(give a ratio of at least about {_least_ratio(root_radius_mm / limit) + spread:.3g})")
+    # Murray's law keeps the sum of r^3 over the frontier, and no terminal is wider than the limit, so
+    # there are at least (r_0 / limit)^3 terminals: a tree too large is refused before it is grown
+    least = 2.0 * math.floor((root_radius_mm / limit) ** 3 * (1.0 - 1e-9)) - 1.0
+    if least >= 2**31 - 1:
+        raise InvalidValue(f"root_radius_mm = {root_radius_mm:g}, terminal_radius_mm = {terminal_radius_mm:g}: Murray's law "
+                           f"gives at least 2 (r_0 / r_t)^3 - 1 = {least:.3g} vessels; at most 2^31 - 2 fit")
+    check_memory(max(int(least), 1), "the asymmetric tree")
     radii = [np.array([root_radius_mm])]
     parents = [np.array([-1])]
     n = 1
