@@ -595,6 +595,27 @@ def test_a_forest_of_symmetric_file_and_asymmetric_territories_equals_its_built_
     assert f.n_vessels == network.count_vessels(net) == 1 + sum(t.n_vessels for t in network.territory_trees(net))
 
 
+def test_a_run_on_an_anatomy_is_freed_when_it_goes_without_the_garbage_collector():
+    # a cycle between the run and its network part kept each finished member of a study (gigabytes at the
+    # paper's size) until the collector happened to run
+    import gc
+    import weakref
+
+    sc = embolus.Scenario(anatomy="willis", terminal_radius=0.3, n_emboli=10)
+    gc.disable()
+    try:
+        sim = embolus.Simulation(sc, seed=1)
+        gone = weakref.ref(sim)
+        copy = sim.advance(20.0).fork()
+        kept = sim.snapshot()
+        del sim
+        assert gone() is None
+        assert copy._net.sim is copy and kept.restore()._net.sim is not copy
+        assert copy.finish().result().summary == embolus.simulate(sc, seed=1).summary
+    finally:
+        gc.enable()
+
+
 def test_figure_8s_measured_case_is_installed_with_the_package():
     # an installed package has no examples/ folder: panel (c) must not depend on one
     from pathlib import Path

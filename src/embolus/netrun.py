@@ -18,6 +18,9 @@ needs SciPy, which embolus keeps out of its start-up (docs/anatomy.md, "Design")
 
 from __future__ import annotations
 
+import copy
+import weakref
+
 import numpy as np
 
 from . import engine, network
@@ -47,7 +50,9 @@ class NetworkRun:
 
     def __init__(self, sim, net: network.Network):
         sc = sim.scenario
-        self.sim = sim
+        # the run owns this part of it: a strong reference back would make a cycle, and a finished run's
+        # gigabytes would wait for the garbage collector instead of going when the run does
+        self._sim = weakref.ref(sim)
         self.net = net
         self.g_vessel = network.conductances(net, sc.viscosity)
         self.outlet = net.outlet
@@ -94,6 +99,19 @@ class NetworkRun:
         if steps > have:
             cap = max(steps, 2 * have)
             self.p_mmhg = np.concatenate((self.p_mmhg, network.inlet_pressures(self.net, self.sim.scenario, cap, have)))
+
+    @property
+    def sim(self):
+        """The :class:`~embolus.simulation.Simulation` this belongs to."""
+        return self._sim()
+
+    def __deepcopy__(self, memo):
+        # copied with its run (Simulation.fork, snapshots): it belongs to that run's copy; the network is immutable
+        new = object.__new__(type(self))
+        memo[id(self)] = new
+        new.__dict__.update({k: v if k == "net" else copy.deepcopy(v, memo) for k, v in vars(self).items() if k != "_sim"})
+        new._sim = weakref.ref(memo[id(self.sim)])
+        return new
 
     def solve(self, k: int) -> None:
         """Solve the network for step ``k``'s inlet pressures and the trees' current conductances.
