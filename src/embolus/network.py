@@ -23,7 +23,7 @@ import numpy as np
 
 from .paths import DEEP
 from .presets import BLOOD_VISCOSITY, LENGTH_RATIO, MURRAY_GAMMA
-from .tree import Tree, check_memory, poiseuille_resistance, symmetric_tree
+from .tree import Tree, check_memory, level_geometry, poiseuille_resistance, symmetric_tree
 from .units import MM
 from .validation import RANGES, InvalidType, InvalidValue, check_range, check_real
 
@@ -846,9 +846,7 @@ class _Levels(NamedTuple):
 
     @classmethod
     def grown(cls, levels: int, root_radius_mm: float, gamma: float, length_ratio: float, viscosity: float) -> "_Levels":
-        # the values of symmetric_tree, computed the same way so that they agree to the bit
-        radius = root_radius_mm * MM * 2.0 ** (-np.arange(levels) / gamma)
-        length = length_ratio * radius
+        radius, length = level_geometry(levels, root_radius_mm, gamma, length_ratio)
         return cls(radius, length, poiseuille_resistance(radius, length, viscosity), viscosity)
 
     n_vessels = property(lambda self: 2 ** self.radius.shape[0] - 1)

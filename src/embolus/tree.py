@@ -367,6 +367,39 @@ def _structure(child_start):
     return below, terminals, max_depth, widest
 
 
+def level_geometry(levels: int, root_radius_mm: float, gamma: float = MURRAY_GAMMA,
+                   length_ratio: float = LENGTH_RATIO) -> tuple[np.ndarray, np.ndarray]:
+    """The radius and length of each level of the paper's symmetric tree, m.
+
+    Level i has r_i = r_0 2^(-i / gamma) and length lambda r_i; :func:`symmetric_tree` repeats
+    them for the 2^i vessels of the level.
+
+    Parameters
+    ----------
+    levels : int
+        Number of levels L.
+    root_radius_mm : float
+        Radius r_0 of the root, mm.
+    gamma : float
+        Bifurcation exponent (Murray's law: 3).
+    length_ratio : float
+        Vessel length over radius, lambda.
+
+    Returns
+    -------
+    radius, length : numpy.ndarray
+        One value per level, root first, m.
+
+    Examples
+    --------
+    >>> r, l = level_geometry(3, 0.5)
+    >>> [round(float(x) * 1e3, 4) for x in r], round(float(l[0] / r[0]), 12)
+    ([0.5, 0.3969, 0.315], 10.0)
+    """
+    radius = root_radius_mm * MM * 2.0 ** (-np.arange(levels) / gamma)
+    return radius, length_ratio * radius
+
+
 def symmetric_tree(
     levels: int = TREE_LEVELS,
     root_radius_mm: float = ROOT_RADIUS_MM,
@@ -420,8 +453,7 @@ def symmetric_tree(
         raise InvalidValue(f"levels = {levels} makes 2^{levels} - 1 vessels; at most 30 levels fit any memory")
     n = 2**levels - 1
     check_memory(n, f"a {levels}-level tree")
-    level_radius = root_radius_mm * MM * 2.0 ** (-np.arange(levels) / gamma)
-    level_length = length_ratio * level_radius
+    level_radius, level_length = level_geometry(levels, root_radius_mm, gamma, length_ratio)
     per_level = 2 ** np.arange(levels)
     # vessel v's parent is (v - 1) // 2 and its children start at 2 v + 1; the shift floors -1 // 2 to -1 for the root
     parent = np.arange(-1, n - 1, dtype=np.int32)
