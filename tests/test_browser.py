@@ -90,3 +90,37 @@ def test_the_dashboard_follows_the_detections_by_itself(browser, live):
     assert browser.execute_script("return performance.getEntriesByType('navigation').length") == loads  # no reload
     errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
     assert errors == []
+
+
+def _millilitres(x):  # the dashboard's rounding of a volume
+    return "0" if x == 0 else f"{x:.0f}" if x >= 10 else f"{x:.1f}" if x >= 1 else f"{x:.2g}"
+
+
+def test_on_the_brain_the_dashboard_shows_the_tissue_at_risk_per_territory(browser, tmp_path):
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    brain = Scenario(anatomy="willis", terminal_radius=0.2, deformable=False)
+    with Monitor(brain, journal=str(tmp_path / "brain.jsonl"), members=4, seed=5, clock="data") as monitor:
+        server = MonitorServer(monitor, port=0, notices=Notices(stream=None), poll_s=0.1).start()
+        try:
+            wait = WebDriverWait(browser, 60, poll_frequency=0.1)
+            browser.get(server.url)
+            wait.until(lambda d: text(d, "link") == "live" and d.find_element("id", "brain").is_displayed())
+            def rows():  # read at once: each forecast redraws the table
+                got = browser.execute_script("return [...document.querySelectorAll('#territories tr')].map((r) => r.innerText)")
+                return [" ".join(r.split()) for r in got]
+
+            assert [r.split(" 0 mL")[0] for r in rows()] == ["left ACA", "right ACA", "left MCA", "right MCA", "left PCA",
+                                                              "right PCA", "whole brain"]
+            assert text(browser, "territories-head").split() == ["10", "min", "1", "h", "2", "h"]
+            post(server, "/api/emboli", [{"time_s": 5 + k, "diameter_um": 300 + 40 * k, "id": f"b{k}"} for k in range(12)])
+            post(server, "/api/clock", {"time_s": 60})
+            final = monitor.wait_forecast(timeout_s=300)
+            whole = final["tissue_ml_over_threshold"]["600"]["mean"]
+            assert whole > 0
+            wait.until(lambda d: rows()[-1].startswith(f"whole brain {_millilitres(whole)} mL") and "all 4" in text(d, "members"))
+            for row, (name, t) in zip(rows(), final["territories"].items()):
+                assert f" {_millilitres(t['tissue_ml_over_threshold']['600']['mean'])} mL" in row, (name, row)
+        finally:
+            server.stop()
+    assert [e for e in browser.get_log("browser") if e["level"] == "SEVERE"] == []

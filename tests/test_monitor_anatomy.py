@@ -4,6 +4,7 @@ the ensemble of all of them, territory by territory."""
 import time
 
 import numpy as np
+import pytest
 
 from embolus import Scenario
 from embolus.ensemble import run_ensemble
@@ -32,3 +33,28 @@ def test_a_monitor_of_the_brain_equals_the_ensemble_of_its_detections(tmp_path):
     assert ens.summary["territories"] == terr
     # every embolus went somewhere: the emboli per territory add up to those that entered
     assert sum(t["entered"] for t in terr.values()) > 0
+    # the forecast names the tissue at risk per territory: the members' mean, and a range that holds it
+    tissue = ref.dataset["territory_tissue_ml"]  # (member, territory, threshold)
+    assert list(f["territories"]) == list(terr)
+    assert any(t["tissue_ml_over_threshold"]["600"]["mean"] > 0 for t in f["territories"].values())
+    for name, t in f["territories"].items():
+        for j, key in enumerate(["600", "3600", "7200"]):
+            band = t["tissue_ml_over_threshold"][key]
+            values = tissue.sel(territory=name).values[:, j]
+            assert band["mean"] == pytest.approx(float(np.mean(values)), rel=1e-12, abs=1e-15)
+            assert band["mean"] == pytest.approx(terr[name]["tissue_ml_over_threshold"][key], rel=1e-12, abs=1e-15)
+            assert min(values) <= band["lo"] <= band["mean"] <= band["hi"] <= max(values)
+            share = t["over_threshold"][key]["mean"]
+            assert share == pytest.approx(terr[name]["over_threshold"][key], rel=1e-12, abs=1e-15)
+    brain = f["tissue_ml_over_threshold"]["600"]["mean"]
+    assert brain == pytest.approx(sum(t["tissue_ml_over_threshold"]["600"]["mean"] for t in f["territories"].values()), rel=1e-12)
+
+
+def test_before_any_detection_the_brain_forecast_has_every_territory_at_zero(tmp_path):
+    with Monitor(BRAIN, journal=tmp_path / "j.jsonl", members=2, seed=5, clock="data") as m:
+        f = m.forecast()
+    assert list(f["territories"]) == ["L_ACA", "R_ACA", "L_MCA", "R_MCA", "L_PCA", "R_PCA"]
+    assert all(band == {"mean": 0.0, "lo": 0.0, "hi": 0.0} for t in f["territories"].values()
+               for key in ("over_threshold", "tissue_ml_over_threshold") for band in t[key].values())
+    with Monitor(Scenario(levels=6), journal=tmp_path / "k.jsonl", members=2, seed=5, clock="data") as m:
+        assert "territories" not in m.forecast()

@@ -174,6 +174,8 @@ class Monitor:
         self.workers = min(default_workers() if workers is None else check_range("workers", workers), members)
         scenario.check_resources(members, "the monitor")
         self.scenario = scenario
+        net = scenario.network()
+        self._territories = [] if net is None else net.territory_names
         self.tree = tree_for(scenario)  # one for every member
         self._probe = Simulation(scenario, seed=0, tree=self.tree, shower=False)  # checks detections as a run would
         self.journal = Journal.open(journal, scenario, seed=seed, members=members, clock=clock)
@@ -561,6 +563,9 @@ class Monitor:
             band = {"mean": np.mean(f, axis=0), "lo": np.quantile(f, 0.025, axis=0), "hi": np.quantile(f, 0.975, axis=0),
                     "over_threshold": np.stack([r["over_threshold"] for r in records]),
                     "t_clear_s": np.array([r["t_clear_s"] for r in records], dtype=float)}
+            if "territory" in records[0]:  # an anatomy: (member, territory, threshold), and the whole brain's
+                band.update({name: np.stack([r[name] for r in records])
+                             for name in ("territory_over_threshold", "territory_tissue_ml", "tissue_ml_over_threshold")})
             self._cache = (key, band, time.monotonic())
         return self._cache[0][1], self._cache[1]
 
@@ -603,6 +608,9 @@ class Monitor:
             ``forecast`` (``time_s``, ``mean``, ``lo``, ``hi``) from now until the tree is clear;
             ``over_threshold`` (per threshold in s: the projected final share, mean, lo, hi);
             ``clear_time_s`` (mean, lo, hi: when the tree is clear, on the detections' clock).
+            On an anatomy also ``territories`` (per territory: ``over_threshold`` and
+            ``tissue_ml_over_threshold``, mL, each per threshold: mean, lo, hi) and the whole
+            brain's ``tissue_ml_over_threshold``.
 
         Examples
         --------
@@ -637,6 +645,11 @@ class Monitor:
                        {"time_s": [], "mean": [], "lo": [], "hi": []},
                        over_threshold={t: dict(known) for t in thresholds},
                        clear_time_s={"mean": None, "lo": None, "hi": None})
+            if self._territories:
+                out["territories"] = {name: {key: {t: dict(known) for t in thresholds}
+                                             for key in ("over_threshold", "tissue_ml_over_threshold")}
+                                      for name in self._territories}
+                out["tissue_ml_over_threshold"] = {t: dict(known) for t in thresholds}
             return out
         done, band = self._curves(g, records, latest)
         out["members_done"] = done
@@ -649,6 +662,12 @@ class Monitor:
         out["forecast"] = {"time_s": (idx * dt).tolist(), **{name: curve[name].tolist() for name in ("mean", "lo", "hi")}}
         out["over_threshold"] = {t: _band(band["over_threshold"][:, j]) for j, t in enumerate(thresholds)}
         out["clear_time_s"] = _band(band["t_clear_s"])
+        if self._territories:
+            out["territories"] = {
+                name: {"over_threshold": {t: _band(band["territory_over_threshold"][:, i, j]) for j, t in enumerate(thresholds)},
+                       "tissue_ml_over_threshold": {t: _band(band["territory_tissue_ml"][:, i, j]) for j, t in enumerate(thresholds)}}
+                for i, name in enumerate(self._territories)}
+            out["tissue_ml_over_threshold"] = {t: _band(band["tissue_ml_over_threshold"][:, j]) for j, t in enumerate(thresholds)}
         return out
 
     def wait_forecast(self, *, members_done: int | None = None, timeout_s: float | None = None) -> dict:

@@ -110,6 +110,54 @@ function showForecast(f) {
   const pc = (a) => (a || []).map((x) => (x === null ? null : 100 * x));
   charts.forecast.setData(t.length ? [t, pc(p.mean), pc(p.lo), pc(p.hi)]
                                    : [[f.now_s / 60], [100 * (b.mean || 0)], [100 * (b.lo || 0)], [100 * (b.hi || 0)]]);
+  showTerritories(f);
+}
+
+const SIDES = { L: "left", R: "right" };
+
+function territoryName(name) {
+  const [side, artery] = name.split("_");
+  return SIDES[side] && artery ? `${SIDES[side]} ${artery}` : name;
+}
+
+function millilitres(x) {
+  if (x === null || x === undefined) return "--";
+  return x === 0 ? "0" : x >= 10 ? x.toFixed(0) : x >= 1 ? x.toFixed(1) : x.toPrecision(2);
+}
+
+function showTerritories(f) {
+  const ter = f.territories;
+  $("brain").hidden = !ter;
+  if (!ter) return;
+  const keys = Object.keys(f.tissue_ml_over_threshold || {}).sort((a, b) => parseFloat(a) - parseFloat(b));
+  $("territories-head").innerHTML = "";
+  const head = document.createElement("tr");
+  for (const label of ["", ...keys.map((k) => thresholdText(parseFloat(k)))]) {
+    const th = document.createElement("th");
+    th.textContent = label;
+    head.appendChild(th);
+  }
+  $("territories-head").appendChild(head);
+  $("territories").innerHTML = "";
+  const rows = [...Object.entries(ter).map(([name, t]) => [territoryName(name), t.tissue_ml_over_threshold, ""]),
+                ["whole brain", f.tissue_ml_over_threshold, "brain"]];
+  for (const [label, bands, cls] of rows) {
+    const tr = document.createElement("tr");
+    tr.className = cls;
+    const th = document.createElement("th");
+    th.textContent = label;
+    tr.appendChild(th);
+    for (const k of keys) {
+      const v = bands[k] || {};
+      const td = document.createElement("td");
+      const b = document.createElement("b"), span = document.createElement("span");
+      b.textContent = `${millilitres(v.mean)} mL`;
+      span.textContent = v.hi ? `${millilitres(v.lo)} to ${millilitres(v.hi)}` : "";
+      td.append(b, span);
+      tr.appendChild(td);
+    }
+    $("territories").appendChild(tr);
+  }
 }
 
 function showDetections(points) {
