@@ -71,7 +71,7 @@ def test_the_dashboard_follows_the_detections_by_itself(browser, live):
     post(server, "/api/emboli", [{"time_s": 30 + 3 * k, "diameter_um": 300 + 20 * k, "id": f"d{k}"} for k in range(20)])
     post(server, "/api/clock", {"time_s": 120})
     final = monitor.wait_forecast(timeout_s=120)
-    shown = f"{100 * final['blocked_fraction']['mean']:.1f}"
+    shown = _percent(final["blocked_fraction"]["mean"])
     wait.until(lambda d: text(d, "count") == "20" and text(d, "blocked") == shown and "all 8" in text(d, "members"))
     assert shown != "0.0" and text(browser, "now") == "0:02:00"
     assert browser.execute_script("return dashboard.charts.detections.data[0].length") == 20
@@ -90,6 +90,13 @@ def test_the_dashboard_follows_the_detections_by_itself(browser, live):
     assert browser.execute_script("return performance.getEntriesByType('navigation').length") == loads  # no reload
     errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
     assert errors == []
+
+
+def _percent(x):  # the dashboard's rounding of a share
+    p = 100 * x
+    if 0 < p < 0.001:
+        return "< 0.001"
+    return f"{p:.1g}" if 0 < p < 0.1 else f"{p:.0f}" if p >= 10 else f"{p:.1f}"
 
 
 def _millilitres(x):  # the dashboard's rounding of a volume
@@ -118,6 +125,10 @@ def test_on_the_brain_the_dashboard_shows_the_tissue_at_risk_per_territory(brows
             final = monitor.wait_forecast(timeout_s=300)
             whole = final["tissue_ml_over_threshold"]["600"]["mean"]
             assert whole > 0
+            # shares as small as the brain's millions of end arterioles give are not shown as 0.0
+            shares = [0, 5e-7, 4e-5, 0.0123, 0.5]
+            assert browser.execute_script(f"return {shares}.map(percent)") == ["0.0", "< 0.001", "0.004", "1.2", "50"]
+            assert [_percent(x) for x in shares] == ["0.0", "< 0.001", "0.004", "1.2", "50"]
             wait.until(lambda d: rows()[-1].startswith(f"whole brain {_millilitres(whole)} mL") and "all 4" in text(d, "members"))
             for row, (name, t) in zip(rows(), final["territories"].items()):
                 assert f" {_millilitres(t['tissue_ml_over_threshold']['600']['mean'])} mL" in row, (name, row)

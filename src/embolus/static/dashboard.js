@@ -7,6 +7,8 @@ const state = { forecast: null, points: [] };
 function percent(x) {
   if (x === null || x === undefined) return "--";
   const p = 100 * x;
+  if (p > 0 && p < 0.001) return "< 0.001";
+  if (p > 0 && p < 0.1) return p.toPrecision(1);  // the brain's millions of end arterioles: shares of 0.01 % matter
   return p >= 10 ? p.toFixed(0) : p.toFixed(1);
 }
 
