@@ -489,6 +489,16 @@ def test_territory_trees_deeper_than_the_engine_allows_are_refused(tmp_path):
         embolus.Scenario(anatomy=write_net(tmp_path, data), n_emboli=1)
 
 
+def test_an_asymmetric_territory_too_large_for_any_memory_is_refused_naming_the_file_and_the_territory(tmp_path):
+    data = json.loads(json.dumps(ONE))
+    data["vessels"][0]["radius_mm"] = 2.0
+    data["territories"][0] = {"name": "HUGE", "vessel": "root", "tissue_ml": 5.0,
+                              "asymmetric": {"ratio": 0.8, "terminal_radius_mm": 0.0001}}
+    path = write_net(tmp_path, data)
+    with pytest.raises(InvalidValue, match=rf"^anatomy = '{path}': territory 'HUGE': root_radius_mm = 2, .* at most 2\^31 - 2 fit$"):
+        embolus.Scenario(anatomy=path, n_emboli=1)
+
+
 def test_tree_file_and_asymmetric_territories(tmp_path):
     from embolus.treefile import write_tree
 

@@ -764,6 +764,34 @@ def test_a_tree_file_with_the_symmetric_trees_geometry_is_refused_in_a_config_a_
     assert embolus.Scenario(tree=tree).replace(n_emboli=3).tree == tree  # the defaults go with a tree file
 
 
+def test_a_default_named_for_a_geometry_that_ignores_it_is_refused_in_a_config_and_a_sweep(capsys, tmp_path):
+    # the scenario cannot tell a default given from one left alone; a config file and a sweep axis can
+    config = tmp_path / "case.toml"
+    config.write_text('anatomy = "willis"\nterminal_radius = 0.3\nroot_radius = 0.5\n')
+    refused(capsys, ["run", "--config", str(config), "--quiet"], "root_radius = 0.5 and anatomy = 'willis'", "give one, not both")
+    out = tmp_path / "sweep.nc"
+    refused(capsys, ["sweep", "--anatomy", "willis", "--terminal-radius", "0.3", "--x", "levels=18", "--members", "1",
+                     "--n-emboli", "5", "--seed", "1", "--quiet", "--output", str(out)], "levels = 18 and anatomy = 'willis'")
+    refused(capsys, ["sweep", "--tree", "examples/tree.csv", "--x", "gamma=3", "--members", "1", "--n-emboli", "5", "--seed", "1",
+                     "--quiet", "--output", str(out)], "gamma = 3.0 and tree = 'examples/tree.csv'", "the tree file gives the geometry")
+    assert not out.exists()
+    config.write_text('anatomy = "willis"\nterminal_radius = 0.3\npressure = 100.0\nn_emboli = 5\n')  # defaults it uses are fine
+    assert main(["run", "--config", str(config), "--quiet", "--seed", "1", "--json"]) == 0
+
+
+def test_replace_moves_between_the_symmetric_tree_a_tree_file_and_an_anatomy():
+    tree = os.path.abspath("examples/tree.csv")
+    brain = embolus.Scenario(anatomy="willis", variant="no-acoa", inlet="L_M1", terminal_radius=0.2)
+    plain = brain.replace(anatomy=None)  # its variant, inlet and terminal radius go with it
+    assert (plain.anatomy, plain.variant, plain.inlet, plain.terminal_radius) == (None, None, None, None)
+    on_file = brain.replace(tree=tree)
+    assert (on_file.tree, on_file.anatomy, on_file.inlet) == (tree, None, None)
+    back = on_file.replace(anatomy="willis", terminal_radius=0.3)
+    assert (back.tree, back.anatomy, back.inlet) == (None, "willis", "aorta")
+    with pytest.raises(InvalidValue, match="give one, not both"):
+        brain.replace(tree=tree, anatomy="willis")
+
+
 def test_an_anatomy_with_levels_or_a_root_radius_is_refused_in_a_config_and_a_sweep(capsys, tmp_path):
     config = tmp_path / "case.toml"
     config.write_text('anatomy = "willis"\nterminal_radius = 0.3\nlevels = 4\n')

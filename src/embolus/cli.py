@@ -243,7 +243,9 @@ def scenario_from_args(args) -> Scenario:
         values.update(distribution="lognormal", median=args.lognormal[0], sigma=args.lognormal[1])
     if args.r_min is not None or args.r_max is not None:
         values["distribution"] = "uniform"
-    return Scenario.from_dict(values)
+    scenario = Scenario.from_dict(values)
+    scenario.refuse_ignored(getattr(args, "config_values", {}))  # a default named in the file is still named
+    return scenario
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:

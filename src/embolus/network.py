@@ -709,7 +709,10 @@ def _checked_tree(net: Network, ter: Territory, gamma, length_ratio, viscosity, 
     key = (_tree_key(ter), r)
     built = {} if built is None else built
     if key not in built:
-        built[key] = _tree_of(ter, r, gamma, length_ratio, viscosity, terminal_mm)
+        try:
+            built[key] = _tree_of(ter, r, gamma, length_ratio, viscosity, terminal_mm)
+        except InvalidValue as exc:  # say where: a generated tree too large, a tree file that cannot be read
+            raise InvalidValue(f"anatomy = {net.source!r}: territory {ter.name!r}: {exc}") from None
     tree = built[key]
     _check_depth(net, ter, tree.max_depth + 1)
     if ter.kind == "file":

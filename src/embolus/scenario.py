@@ -324,10 +324,7 @@ class Scenario:
             return
         if not isinstance(self.tree, (str, os.PathLike)):
             raise InvalidType(f"tree = {self.tree!r}: must be the path of a tree file")
-        for name, default in _GROWN_TREE_FIELDS:
-            if getattr(self, name) != default:
-                raise InvalidValue(f"{name} = {getattr(self, name)!r} and tree = {os.fspath(self.tree)!r}: the tree file "
-                                   "gives the geometry; give one, not both")
+        self.refuse_ignored({name: getattr(self, name) for name, default in _GROWN_TREE_FIELDS if getattr(self, name) != default})
         set_(self, "tree", os.fspath(self.tree))
         from .treefile import load_cached
 
@@ -338,6 +335,45 @@ class Scenario:
         if self.angles == "embedded" and tree.has_geometry:
             raise InvalidValue(f"angles = 'embedded': tree = {self.tree!r} has end points, and its own geometry "
                                "sets the directions; give angles = 'uniform' (the default)")
+
+    def refuse_ignored(self, given: dict) -> None:
+        """Refuse values given for the symmetric tree's fields that this scenario's geometry ignores.
+
+        A tree file gives ``levels``, ``root_radius``, ``gamma`` and ``length_ratio``; an anatomy
+        builds its own trees, so ``levels`` and ``root_radius`` go unused. The scenario cannot tell a
+        default given on purpose from one left alone: config files and sweep axes, which can, call
+        this with what they name.
+
+        Parameters
+        ----------
+        given : dict
+            Field names and the values given for them.
+
+        Raises
+        ------
+        InvalidValue
+            For the first of them that the geometry ignores, in one line.
+
+        Examples
+        --------
+        >>> s = Scenario(anatomy="willis", terminal_radius=0.3)
+        >>> s.refuse_ignored({"pressure": 50.0})  # used: nothing to say
+        >>> s.refuse_ignored({"levels": 18})
+        Traceback (most recent call last):
+        ...
+        embolus.validation.InvalidValue: levels = 18 and anatomy = 'willis': the anatomy builds its own trees; give one, not both (terminal_radius sets the size of its trees)
+        """
+        import os
+
+        fields = dict(_GROWN_TREE_FIELDS[:2]) if self.anatomy is not None else dict(_GROWN_TREE_FIELDS) if self.tree is not None else {}
+        for name, value in given.items():
+            if name not in fields:
+                continue
+            if self.anatomy is not None:
+                raise InvalidValue(f"{name} = {value!r} and anatomy = {os.fspath(self.anatomy)!r}: the anatomy builds its own "
+                                   f"trees; give one, not both (terminal_radius sets the size of its trees)")
+            raise InvalidValue(f"{name} = {value!r} and tree = {os.fspath(self.tree)!r}: the tree file gives the geometry; "
+                               "give one, not both")
 
     def _check_anatomy(self):
         import os
@@ -352,10 +388,7 @@ class Scenario:
 
         if self.tree is not None:
             raise InvalidValue(f"tree = {self.tree!r} and anatomy = {self.anatomy!r}: give one, not both")
-        for name, default in _GROWN_TREE_FIELDS[:2]:
-            if getattr(self, name) != default:
-                raise InvalidValue(f"{name} = {getattr(self, name)!r} and anatomy = {self.anatomy!r}: the anatomy builds its own "
-                                   f"trees; give one, not both (terminal_radius sets the size of its trees)")
+        self.refuse_ignored({name: getattr(self, name) for name, default in _GROWN_TREE_FIELDS[:2] if getattr(self, name) != default})
         if isinstance(self.anatomy, os.PathLike):
             set_(self, "anatomy", os.fspath(self.anatomy))
         net = network.load(self.anatomy, self.variant)
@@ -625,11 +658,16 @@ def _expand(changes: dict) -> dict:
     changes = dict(changes)
     # a tree file or an anatomy gives the geometry: the symmetric tree's fields not given go back to their defaults
     if changes.get("tree") is not None:
+        changes.setdefault("anatomy", None)
         for name, default in _GROWN_TREE_FIELDS:
             changes.setdefault(name, default)
     if changes.get("anatomy") is not None:
+        changes.setdefault("tree", None)
         for name, default in _GROWN_TREE_FIELDS[:2]:
             changes.setdefault(name, default)
+    elif "anatomy" in changes:  # no anatomy: its own options go too
+        for name in ("variant", "inlet", "terminal_radius"):
+            changes.setdefault(name, None)
     if changes.get("emboli") is not None:
         _refuse_both(changes, "emboli", ("sizes", "r_mean"))
         if "n_emboli" in changes:  # allowed only as the file's own count (a saved scenario read back)

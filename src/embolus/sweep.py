@@ -88,6 +88,7 @@ def parse_axis(spec: str) -> Axis:
 
 def cells(scenario: Scenario, axes: list[Axis]) -> list[tuple[tuple, Scenario]]:
     """Every cell's index and scenario (validated now, before anything runs)."""
+    scenario.refuse_ignored({a.name: a.values[0] for a in axes})  # e.g. levels = 18 on an anatomy: no cell would use it
     out = []
     for index in np.ndindex(*(len(a.values) for a in axes)):
         changes = {a.name: a.values[i] for a, i in zip(axes, index)}

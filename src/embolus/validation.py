@@ -90,7 +90,7 @@ class Range(NamedTuple):
     why: str
 
 
-BUBBLE = "no bubble wider than the internal carotid (radius about 2.5 mm) reaches the brain"
+BUBBLE = "no bubble wider than the internal carotid (radius about 2.5 mm) reaches the brain; the limit leaves four times that"
 #: Every quantity a user gives, with the range it must lie in. The ranges are far wider than
 #: physiology (so no real study is refused) and narrow enough that every derived quantity
 #: (resistances, lifetimes, steps) stays a finite float of sane size.
