@@ -94,9 +94,8 @@ def load_run(run_path, tree_path=None):
         params["tree"] = tree_path
     elif recorded is not None:
         params["tree"] = recorded_tree(run_path, recorded)
-    if params.get("tree") is not None:  # the file gives the geometry, whatever symmetric tree the run recorded
-        for name in ("levels", "root_radius", "gamma", "length_ratio", "anatomy", "variant", "terminal_radius", "inlet"):
-            params.pop(name, None)
+    if params.get("tree") is not None:  # the file gives the geometry, whatever tree or anatomy the run recorded
+        params = {k: v for k, v in params.items() if k in ("tree", "viscosity", "up", "dt")}
     try:
         scenario = Scenario.from_dict(params)
     except (ValueError, TypeError) as exc:

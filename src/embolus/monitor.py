@@ -115,6 +115,11 @@ def _band(values: np.ndarray) -> dict:
     return {"mean": _json_float(np.mean(x)), "lo": _json_float(np.quantile(x, 0.025)), "hi": _json_float(np.quantile(x, 0.975))}
 
 
+def _by_threshold(values: np.ndarray, thresholds: list[str]) -> dict:
+    """:func:`_band` of per-member values (member, threshold), keyed by threshold."""
+    return {t: _band(values[:, j]) for j, t in enumerate(thresholds)}
+
+
 class Monitor:
     """A live ensemble forecast, fed with detections as they come.
 
@@ -563,7 +568,7 @@ class Monitor:
             band = {"mean": np.mean(f, axis=0), "lo": np.quantile(f, 0.025, axis=0), "hi": np.quantile(f, 0.975, axis=0),
                     "over_threshold": np.stack([r["over_threshold"] for r in records]),
                     "t_clear_s": np.array([r["t_clear_s"] for r in records], dtype=float)}
-            if "territory" in records[0]:  # an anatomy: (member, territory, threshold), and the whole brain's
+            if self._territories:  # (member, territory, threshold), and the whole brain's (member, threshold)
                 band.update({name: np.stack([r[name] for r in records])
                              for name in ("territory_over_threshold", "territory_tissue_ml", "tissue_ml_over_threshold")})
             self._cache = (key, band, time.monotonic())
@@ -660,14 +665,14 @@ class Monitor:
         curve = {name: np.where(idx < n_time, band[name][np.minimum(idx, n_time - 1)], 0.0) for name in ("mean", "lo", "hi")}
         out["blocked_fraction"] = {name: float(curve[name][0]) for name in ("mean", "lo", "hi")}
         out["forecast"] = {"time_s": (idx * dt).tolist(), **{name: curve[name].tolist() for name in ("mean", "lo", "hi")}}
-        out["over_threshold"] = {t: _band(band["over_threshold"][:, j]) for j, t in enumerate(thresholds)}
+        out["over_threshold"] = _by_threshold(band["over_threshold"], thresholds)
         out["clear_time_s"] = _band(band["t_clear_s"])
         if self._territories:
             out["territories"] = {
-                name: {"over_threshold": {t: _band(band["territory_over_threshold"][:, i, j]) for j, t in enumerate(thresholds)},
-                       "tissue_ml_over_threshold": {t: _band(band["territory_tissue_ml"][:, i, j]) for j, t in enumerate(thresholds)}}
-                for i, name in enumerate(self._territories)}
-            out["tissue_ml_over_threshold"] = {t: _band(band["tissue_ml_over_threshold"][:, j]) for j, t in enumerate(thresholds)}
+                name: {"over_threshold": _by_threshold(band["territory_over_threshold"][:, k], thresholds),
+                       "tissue_ml_over_threshold": _by_threshold(band["territory_tissue_ml"][:, k], thresholds)}
+                for k, name in enumerate(self._territories)}
+            out["tissue_ml_over_threshold"] = _by_threshold(band["tissue_ml_over_threshold"], thresholds)
         return out
 
     def wait_forecast(self, *, members_done: int | None = None, timeout_s: float | None = None) -> dict:

@@ -58,7 +58,7 @@ class NetworkRun:
         self.outlet = net.outlet
         n_t = len(net.territories)
         self.roots = np.arange(1, n_t + 1, dtype=np.int64)
-        self.tree_node = np.array([net.frm[t.vessel] for t in net.territories], dtype=np.int64)
+        self.tree_node = net.tree_node
         self.inlet = None if sc.inlet in (None, "aorta") else net.vessel_index(sc.inlet)
         # per embolus, where it enters (-1: the scenario's inlet; -2: the aorta): a measured file's inlet column
         self.inlet_of = np.full(sim._emb.arrival.shape[0], -1, dtype=np.int64)
@@ -357,7 +357,7 @@ class NetworkRun:
         ndarray of int
             Shape (times, 3).
         """
-        flow = self.flows(steps)[0][:, [t.vessel for t in self.net.territories]]
+        flow = self.flows(steps)[0][:, self.net.territory_vessels]
         out = []
         for t in range(flow.shape[1]):
             dead = np.concatenate(([False], ~(flow[:, t] > 0.0), [False])).astype(np.int8)

@@ -147,9 +147,14 @@ class Network:
         return out
 
     @functools.cached_property
+    def territory_vessels(self) -> np.ndarray:
+        """Each territory's outlet vessel (the root of its tree), in territory order."""
+        return np.array([t.vessel for t in self.territories], dtype=np.int64)
+
+    @functools.cached_property
     def tree_node(self) -> np.ndarray:
         """The node upstream of each territory's root (its outlet vessel's 'from' node)."""
-        return np.array([self.frm[t.vessel] for t in self.territories], dtype=np.int64)
+        return self.frm[self.territory_vessels]
 
     @property
     def territory_names(self) -> list[str]:
@@ -809,7 +814,7 @@ def network_forest(net: Network, gamma: float = MURRAY_GAMMA, length_ratio: floa
             parts.append(_Levels.grown(levels, r, gamma, length_ratio, viscosity))
         else:
             parts.append(_Built(_checked_tree(net, ter, gamma, length_ratio, viscosity, terminal_mm, built)))
-    return _forest(parts, net.length_mm[[t.vessel for t in net.territories]])
+    return _forest(parts, net.length_mm[net.territory_vessels])
 
 
 class _Built(NamedTuple):
@@ -1059,8 +1064,7 @@ def solve(net: Network, g_vessel: np.ndarray, g_tree: np.ndarray, p_inlet: np.nd
     p[~f.reach] = p_cap
     p[net.inlets] = p_inlet  # exactly as given
     flow = f.g * (p[net.frm] - p[net.to])
-    flow[f.outlets] = 0.0
-    flow[f.roots] = g_tree * (p[net.tree_node] - p_cap)
+    flow[net.territory_vessels] = g_tree * (p[net.tree_node] - p_cap)  # the outlet vessels carry their trees' flow
     return Solution(p, flow, z)
 
 
@@ -1077,8 +1081,6 @@ class _Frame(NamedTuple):
     have: np.ndarray  # the territories whose root node is solved for
     z_row: np.ndarray
     z_col: np.ndarray
-    outlets: np.ndarray
-    roots: list
 
 
 def _frame(net: Network, g: np.ndarray) -> _Frame:
@@ -1112,8 +1114,7 @@ def _frame_of(net: Network, g_bytes: bytes) -> _Frame:
     e[cols, np.arange(cols.shape[0])] = 1.0
     have = t_pos >= 0
     frame = _Frame(g.copy(), reach, unknown, lap_uu, -lap[np.ix_(unknown, net.inlets)], np.diag_indices_from(lap_uu), e,
-                   have, t_pos[have], 1 + np.searchsorted(cols, t_pos[have]), np.flatnonzero(net.outlet >= 0),
-                   [t.vessel for t in net.territories])
+                   have, t_pos[have], 1 + np.searchsorted(cols, t_pos[have]))
     for a in frame:
         if isinstance(a, np.ndarray):
             a.flags.writeable = False

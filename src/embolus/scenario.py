@@ -324,7 +324,7 @@ class Scenario:
             return
         if not isinstance(self.tree, (str, os.PathLike)):
             raise InvalidType(f"tree = {self.tree!r}: must be the path of a tree file")
-        self.refuse_ignored({name: getattr(self, name) for name, default in _GROWN_TREE_FIELDS if getattr(self, name) != default})
+        self.refuse_ignored(self._grown_tree_changes())
         set_(self, "tree", os.fspath(self.tree))
         from .treefile import load_cached
 
@@ -335,6 +335,10 @@ class Scenario:
         if self.angles == "embedded" and tree.has_geometry:
             raise InvalidValue(f"angles = 'embedded': tree = {self.tree!r} has end points, and its own geometry "
                                "sets the directions; give angles = 'uniform' (the default)")
+
+    def _grown_tree_changes(self) -> dict:
+        """The symmetric tree's fields that differ from their defaults."""
+        return {name: getattr(self, name) for name, default in _GROWN_TREE_FIELDS if getattr(self, name) != default}
 
     def refuse_ignored(self, given: dict) -> None:
         """Refuse values given for the symmetric tree's fields that this scenario's geometry ignores.
@@ -388,7 +392,7 @@ class Scenario:
 
         if self.tree is not None:
             raise InvalidValue(f"tree = {self.tree!r} and anatomy = {self.anatomy!r}: give one, not both")
-        self.refuse_ignored({name: getattr(self, name) for name, default in _GROWN_TREE_FIELDS[:2] if getattr(self, name) != default})
+        self.refuse_ignored(self._grown_tree_changes())
         if isinstance(self.anatomy, os.PathLike):
             set_(self, "anatomy", os.fspath(self.anatomy))
         net = network.load(self.anatomy, self.variant)

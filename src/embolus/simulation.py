@@ -545,7 +545,7 @@ class Simulation:
             "in_tree": f.in_tree[:steps].copy(), "arrivals": [np.sort(arrival[entry == r]) for r in roots],
             "exited": [int(np.count_nonzero((entry == r) & (status == engine.EXITED))) for r in roots],
             "dissolved": [int(np.count_nonzero((entry == r) & (status == engine.DISSOLVED))) for r in roots],
-            "vessel_ids": list(net.vessel_ids), "flow": flow, "cut": ~(flow[:, [t.vessel for t in net.territories]] > 0.0),
+            "vessel_ids": list(net.vessel_ids), "flow": flow, "cut": ~(flow[:, net.territory_vessels] > 0.0),
             "network_blockages": self._net.blockages(steps),
         }
 
